@@ -1,0 +1,1 @@
+"""Control laws: the paper finite-time controller, PID and SMC baselines."""

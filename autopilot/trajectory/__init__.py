@@ -1,0 +1,1 @@
+"""The onboard reference library: smooth trajectories with analytic derivatives."""

@@ -1,0 +1,10 @@
+"""Conventions shared by the three programs: frames, the wire contract, config loading.
+
+Nothing here knows about a plant, a controller or a ground station; `simplant`,
+`autopilot` and `groundstation` may each import `quadsil`, never one another.
+"""
+
+import os
+
+# pymavlink speaks MAVLink 1 unless this is set before its first import.
+os.environ.setdefault("MAVLINK20", "1")

@@ -1,0 +1,88 @@
+"""The wire contract in code: ports, actuator mapping, flags, zenoh keys.
+
+`docs/wire-contract.md` describes the same things for people and foreign programs; a test
+checks that the two agree. Change one, change both.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from quadsil.frames import flu_to_frd
+
+# --- ports (PX4 SITL's, all on loopback by default) ---------------------------------
+PLANT_PORT = 4560  # simplant listens (udpin); autopilot sends first (udpout)
+GCS_PORT = 14550  # ground stations listen; autopilot sends to it (udpout)
+API_PORT = 14540  # MAVSDK-style API clients listen; autopilot sends to it (udpout)
+ZENOH_ENDPOINT = "tcp/127.0.0.1:7447"  # autopilot's zenoh peer listens here
+
+DEFAULT_PLANT_LISTEN = f"udpin:127.0.0.1:{PLANT_PORT}"
+DEFAULT_PLANT_CONNECT = f"udpout:127.0.0.1:{PLANT_PORT}"
+DEFAULT_GCS = f"udpout:127.0.0.1:{GCS_PORT}"
+DEFAULT_API = f"udpout:127.0.0.1:{API_PORT}"
+
+# --- actuator mapping (HIL_ACTUATOR_CONTROLS.controls) ------------------------------
+THRUST_MAX_N = 9.0  # controls[0] = u1 / THRUST_MAX_N, in [0, 1]
+MOMENT_MAX = 8.0  # controls[1..3] = body-FRD moments / MOMENT_MAX, in [-1, 1]
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128  # HIL_ACTUATOR_CONTROLS.mode bit: controls apply
+HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1  # HIL_ACTUATOR_CONTROLS.flags bit
+
+# HIL_SENSOR.fields_updated bits (MAVLink common HIL_SENSOR_UPDATED_FLAGS)
+HIL_SENSOR_ACCEL = 0b111
+HIL_SENSOR_GYRO = 0b111 << 3
+HIL_SENSOR_MAG = 0b111 << 6
+HIL_SENSOR_BARO = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, pressure alt, temperature
+HIL_SENSOR_RESET = 1 << 31  # the sensor stream restarted (plant reset): estimators re-initialise
+
+
+def controls_from_inputs(u: Sequence[float]) -> list[float]:
+    """Internal inputs (u1 thrust N, u2..u4 body-FLU moments as in the paper) -> the 16
+    HIL_ACTUATOR_CONTROLS floats. Moments go on the wire in body FRD; values are clamped
+    to the ranges above (the plant would clamp them anyway). Non-finite values become 0."""
+    mx, my, mz = flu_to_frd((u[1], u[2], u[3]))
+    raw = (u[0] / THRUST_MAX_N, mx / MOMENT_MAX, my / MOMENT_MAX, mz / MOMENT_MAX)
+    out = [0.0] * 16
+    out[0] = _clamp(raw[0], 0.0, 1.0)
+    for i in (1, 2, 3):
+        out[i] = _clamp(raw[i], -1.0, 1.0)
+    return out
+
+
+def inputs_from_controls(
+    controls: Sequence[float],
+) -> tuple[tuple[float, float, float, float], int]:
+    """HIL_ACTUATOR_CONTROLS.controls -> (applied internal inputs (u1 N, u2..u4 FLU), number
+    of non-finite entries among controls[0..3], each of which was taken as 0).
+
+    Clamping here *is* the plant's actuator saturation: thrust in [0, 9] N, moments in [-8, 8].
+    """
+    bad = 0
+    c = []
+    for v in controls[:4]:
+        v = float(v)
+        if not math.isfinite(v):
+            bad += 1
+            v = 0.0
+        c.append(v)
+    thrust = _clamp(c[0], 0.0, 1.0) * THRUST_MAX_N
+    m_frd = [_clamp(c[i], -1.0, 1.0) * MOMENT_MAX for i in (1, 2, 3)]
+    mx, my, mz = flu_to_frd(m_frd)
+    return (thrust, mx, my, mz), bad
+
+
+def _clamp(v: float, lo: float, hi: float) -> float:
+    if not math.isfinite(v):
+        return 0.0 if lo <= 0.0 <= hi else lo
+    return lo if v < lo else hi if v > hi else v
+
+
+# --- zenoh ----------------------------------------------------------------------------
+ZENOH_PREFIX = "quadsil"
+TELEMETRY_TOPICS = ("state", "reference", "control", "observer", "timing", "status")
+
+
+def zenoh_key(sysid: int, topic: str) -> str:
+    """Key expression of one telemetry topic: quadsil/<sysid>/<topic>."""
+    return f"{ZENOH_PREFIX}/{int(sysid)}/{topic}"
