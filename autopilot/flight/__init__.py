@@ -1,0 +1,1 @@
+"""Flight logic: arming, modes, takeoff/land, hold, reference smoothing."""

@@ -1,0 +1,300 @@
+"""The flight state machine: arming, takeoff, hold, land, trajectories, failsafe descent.
+
+Pure logic: it never touches a socket or a clock. The loop calls `update()` once per control
+tick with the autopilot clock (simulation time in lockstep) and the estimate; commands from the
+links call `arm()`, `takeoff()`, ... and get `(accepted, reason)` back for their COMMAND_ACK.
+
+Modes follow PX4's names (quadsil.px4modes). Landed state follows MAV_LANDED_STATE.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from autopilot.flight.governor import Limits, Segment
+from autopilot.params import FlightParams
+from autopilot.types import Reference, VehicleState
+
+# MAV_LANDED_STATE
+LANDED_UNDEFINED = 0
+LANDED_ON_GROUND = 1
+LANDED_IN_AIR = 2
+LANDED_TAKEOFF = 3
+LANDED_LANDING = 4
+
+
+class TrajectoryLike(Protocol):
+    duration_s: float
+
+    def sample(self, t_s: float) -> Reference: ...
+
+
+@dataclass
+class FlightOutput:
+    """What the loop needs from the flight logic for one control tick."""
+
+    motors_on: bool  # False: send zero controls (disarmed, or armed and idling on the ground)
+    reference: Reference
+    reset_controller: bool  # integrators must not wind up against the ground
+    mode: str
+    landed_state: int
+
+
+@dataclass
+class Event:
+    severity: int  # MAV_SEVERITY
+    text: str
+
+
+@dataclass
+class FlightLogic:
+    params: FlightParams
+    hover_thrust_n: float  # m g of the nominal vehicle: landing detection compares against it
+    make_trajectory: Callable[..., TrajectoryLike] | None = None
+    armed: bool = False
+    mode: str = "AUTO.LOITER"
+    landed_state: int = LANDED_ON_GROUND
+    events: list[Event] = field(default_factory=list)
+    _ref: Reference = field(default_factory=Reference)
+    _segment: Segment | None = None
+    _segment_t0: float = 0.0
+    _traj: TrajectoryLike | None = None
+    _traj_t0: float = 0.0
+    _traj_name: str = ""
+    _land_since: float | None = None
+    _t: float = 0.0
+    _state: VehicleState = field(default_factory=VehicleState)
+    _was_idle: bool = True
+    _u1_last: float = 0.0
+
+    @property
+    def limits(self) -> Limits:
+        p = self.params
+        return Limits(
+            speed_xy_mps=p.max_speed_xy_mps,
+            speed_up_mps=p.max_speed_up_mps,
+            speed_down_mps=p.max_speed_down_mps,
+            accel_xy_mps2=p.max_accel_xy_mps2,
+            accel_up_mps2=p.max_accel_up_mps2,
+            accel_down_mps2=p.max_accel_xy_mps2,
+        )
+
+    # --- commands ------------------------------------------------------------------------
+    def arm(self, estimate_ok: bool, force: bool = False) -> tuple[bool, str]:
+        if self.armed:
+            return True, "already armed"
+        if not force and not estimate_ok:
+            return False, "Arming denied: estimator not ready"
+        if not force and self.landed_state != LANDED_ON_GROUND:
+            return False, "Arming denied: not landed"
+        self.armed = True
+        self._hold_here()
+        self._emit(6, "Armed")
+        return True, ""
+
+    def disarm(self, force: bool = False) -> tuple[bool, str]:
+        if not self.armed:
+            return True, "already disarmed"
+        if not force and self.landed_state not in (LANDED_ON_GROUND, LANDED_UNDEFINED):
+            return False, "Disarming denied: not landed"
+        self.armed = False
+        self._traj = None
+        self._segment = None
+        self._emit(6, "Disarmed")
+        return True, ""
+
+    def takeoff(self, alt_rel_m: float | None = None) -> tuple[bool, str]:
+        """Climb to alt_rel_m above home (local z = 0) over the current x, y (None:
+        takeoff_alt_m)."""
+        if not self.armed:
+            return False, "Takeoff denied: disarmed"
+        alt = self.params.takeoff_alt_m if alt_rel_m is None else alt_rel_m
+        if not math.isfinite(alt) or alt <= 0.0 or alt > 500.0:
+            return False, f"Takeoff denied: altitude {alt} m out of range"
+        p = self._state.position_m
+        base = self._ref if self.landed_state == LANDED_IN_AIR else self._rest_here()
+        target = (p[0], p[1], alt)
+        self._start_segment(base, target, base.yaw_rad)
+        self.mode = "AUTO.TAKEOFF"
+        if self.landed_state == LANDED_ON_GROUND:
+            self.landed_state = LANDED_TAKEOFF
+        self._emit(6, f"Takeoff to {alt:.1f} m")
+        return True, ""
+
+    def land(self) -> tuple[bool, str]:
+        if not self.armed or self.landed_state == LANDED_ON_GROUND:
+            return False, "Land denied: not flying"
+        self.mode = "AUTO.LAND"
+        self._traj = None
+        self._land_ref = self._ref
+        self._land_t0 = self._t
+        self._land_since = None
+        self.landed_state = LANDED_LANDING
+        self._emit(6, "Landing")
+        return True, ""
+
+    def hold(self) -> tuple[bool, str]:
+        self.mode = "AUTO.LOITER"
+        self._traj = None
+        if self.armed and self.landed_state != LANDED_ON_GROUND:
+            self._brake()
+        return True, ""
+
+    def goto(self, target_m: tuple[float, float, float], yaw_rad: float | None) -> tuple[bool, str]:
+        if not self.armed or self.landed_state == LANDED_ON_GROUND:
+            return False, "Reposition denied: not flying"
+        if not all(math.isfinite(v) for v in target_m) or (
+            yaw_rad is not None and not math.isfinite(yaw_rad)
+        ):
+            return False, "Reposition denied: non-finite target"
+        self.mode = "AUTO.LOITER"
+        self._traj = None
+        self._start_segment(self._ref, target_m, self._ref.yaw_rad if yaw_rad is None else yaw_rad)
+        return True, ""
+
+    def start_trajectory(self, name: str, absolute: bool = False, **kw: Any) -> tuple[bool, str]:
+        """Fly a library trajectory. absolute=False starts it from the current reference
+        without a jump (the library's own blend); True uses its coordinates as given."""
+        if self.make_trajectory is None:
+            return False, "Trajectory denied: no trajectory library"
+        if not self.armed or (self.landed_state == LANDED_ON_GROUND and not absolute):
+            return False, "Trajectory denied: not flying"
+        try:
+            traj = self.make_trajectory(name, start=None if absolute else self._ref, **kw)
+        except (KeyError, ValueError, TypeError) as e:
+            return False, f"Trajectory denied: {e}"
+        self._traj, self._traj_t0, self._traj_name = traj, self._t, name
+        self._segment = None
+        self.mode = "AUTO.TRAJECTORY"
+        if self.landed_state == LANDED_ON_GROUND:
+            self.landed_state = LANDED_IN_AIR
+        self._emit(6, f"Trajectory {name} started")
+        return True, ""
+
+    def trajectory_progress(self) -> float | None:
+        """Fraction of the active trajectory flown, or None if none is active."""
+        if self._traj is None:
+            return None
+        d = self._traj.duration_s
+        return 1.0 if d <= 0 or not math.isfinite(d) else min(1.0, (self._t - self._traj_t0) / d)
+
+    def failsafe_land(self, reason: str) -> None:
+        """Controlled descent (or motors off on the ground): the estimate cannot be trusted."""
+        if not self.armed:
+            return
+        if self.landed_state == LANDED_ON_GROUND:
+            self.disarm(force=True)
+            self._emit(2, f"Failsafe: {reason}: disarmed")
+            return
+        if self.mode != "AUTO.LAND":
+            self.land()
+            self._emit(2, f"Failsafe: {reason}: landing")
+
+    # --- the tick -------------------------------------------------------------------------
+    def update(self, t_s: float, state: VehicleState, u1_applied_n: float) -> FlightOutput:
+        self._t, self._state, self._u1_last = t_s, state, u1_applied_n
+        if not self.armed:
+            self.landed_state = LANDED_ON_GROUND
+            return self._out(False, self._rest_here(), True)
+        idle = self.landed_state == LANDED_ON_GROUND
+        if idle:
+            ref = self._rest_here()
+            self._ref = ref
+            return self._out(False, ref, True)
+        if self.mode == "AUTO.LAND":
+            ref = self._land_reference(t_s)
+            if self._touchdown(t_s, state):
+                self._ref = ref
+                self.landed_state = LANDED_ON_GROUND
+                self.mode = "AUTO.LOITER"
+                self._emit(6, "Landing detected")
+                self.disarm(force=True)
+                return self._out(False, ref, True)
+        elif self._traj is not None:
+            tt = t_s - self._traj_t0
+            ref = self._traj.sample(tt)
+            if tt >= self._traj.duration_s:
+                self._emit(6, f"Trajectory {self._traj_name} complete")
+                self._traj = None
+                self.mode = "AUTO.LOITER"
+                self._start_segment(ref, ref.position_m, ref.yaw_rad)
+        elif self._segment is not None:
+            tt = t_s - self._segment_t0
+            ref = self._segment.sample(tt)
+            if self._segment.done(tt) and self.mode == "AUTO.TAKEOFF":
+                self.mode = "AUTO.LOITER"
+                self.landed_state = LANDED_IN_AIR
+                self._emit(6, "Takeoff complete")
+        else:
+            ref = self._ref
+        if self.landed_state == LANDED_TAKEOFF and state.position_m[2] > self.params.ground_alt_m:
+            self.landed_state = LANDED_IN_AIR
+        reset = self._was_idle
+        self._was_idle = False
+        self._ref = ref
+        return self._out(True, ref, reset)
+
+    # --- helpers --------------------------------------------------------------------------
+    def _out(self, motors: bool, ref: Reference, reset: bool) -> FlightOutput:
+        if not motors:
+            self._was_idle = True
+        return FlightOutput(motors, ref, reset, self.mode, self.landed_state)
+
+    def _rest_here(self) -> Reference:
+        s = self._state
+        return Reference(position_m=s.position_m, yaw_rad=s.euler_rad[2])
+
+    def _hold_here(self) -> None:
+        self._ref = self._rest_here()
+        self._segment = None
+
+    def _brake(self) -> None:
+        r = self._ref
+        a = max(self.params.max_accel_xy_mps2, 1e-3)
+        stop = tuple(
+            r.position_m[i] + r.velocity_mps[i] * abs(r.velocity_mps[i]) / (2 * a) for i in range(3)
+        )
+        self._start_segment(r, stop, r.yaw_rad)  # type: ignore[arg-type]
+
+    def _start_segment(
+        self, start: Reference, target: tuple[float, float, float], yaw: float
+    ) -> None:
+        self._segment = Segment(start, target, yaw, self.limits)
+        self._segment_t0 = self._t
+
+    def _land_reference(self, t_s: float) -> Reference:
+        # Velocity ramps to -land_speed within the vertical accel limit, x/y/yaw held.
+        r0 = self._land_ref
+        v = self.params.land_speed_mps
+        a = self.params.max_accel_xy_mps2
+        tt = max(0.0, t_s - self._land_t0)
+        t_ramp = v / a
+        if tt < t_ramp:
+            dz, vz, az = -0.5 * a * tt * tt, -a * tt, -a
+        else:
+            dz, vz, az = -0.5 * a * t_ramp * t_ramp - v * (tt - t_ramp), -v, 0.0
+        p = r0.position_m
+        return Reference(
+            position_m=(p[0], p[1], p[2] + dz),
+            velocity_mps=(0.0, 0.0, vz),
+            accel_mps2=(0.0, 0.0, az),
+            yaw_rad=r0.yaw_rad,
+        )
+
+    def _touchdown(self, t_s: float, s: VehicleState) -> bool:
+        p = self.params
+        v = s.velocity_mps
+        still = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) < p.land_detect_speed_mps
+        low_thrust = self._u1_last < p.land_detect_thrust_frac * self.hover_thrust_n
+        if still and low_thrust and (t_s - self._land_t0) > 0.5:
+            if self._land_since is None:
+                self._land_since = t_s
+            return t_s - self._land_since >= p.land_detect_time_s
+        self._land_since = None
+        return False
+
+    def _emit(self, severity: int, text: str) -> None:
+        self.events.append(Event(severity, text))

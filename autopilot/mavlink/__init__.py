@@ -1,0 +1,1 @@
+"""MAVLink links: the plant (HIL) link and the ground-station/API links."""

@@ -1,0 +1,81 @@
+"""Plant messages <-> the estimator's measurement types and the actuator message.
+
+Scaling only (degE7 -> deg, mm -> m, cm/s -> m/s, mG -> m/s^2); frames stay MAVLink's
+(NED/FRD). The wire contract is docs/wire-contract.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.estimation.measurements import (
+    GpsMeasurement,
+    ImuMeasurement,
+    OdometryMeasurement,
+    StateQuaternionMeasurement,
+)
+from quadsil import wire
+
+G0 = 9.80665  # mG -> m/s^2 uses standard gravity
+UINT16_MAX = 65535
+
+
+def imu_from_hil_sensor(m) -> ImuMeasurement:
+    return ImuMeasurement(
+        time_usec=int(m.time_usec),
+        accel_frd_mps2=(m.xacc, m.yacc, m.zacc),
+        gyro_frd_radps=(m.xgyro, m.ygyro, m.zgyro),
+        mag_frd_gauss=(m.xmag, m.ymag, m.zmag),
+        abs_pressure_hpa=m.abs_pressure,
+        pressure_alt_m=m.pressure_alt,
+        temperature_c=m.temperature,
+        fields_updated=int(m.fields_updated),
+    )
+
+
+def gps_from_hil_gps(m) -> GpsMeasurement:
+    def acc(v: int) -> float:
+        return math.nan if v == UINT16_MAX else v / 100.0
+
+    return GpsMeasurement(
+        time_usec=int(m.time_usec),
+        lat_deg=m.lat * 1e-7,
+        lon_deg=m.lon * 1e-7,
+        alt_m=m.alt * 1e-3,
+        vel_ned_mps=(m.vn / 100.0, m.ve / 100.0, m.vd / 100.0),
+        eph_m=acc(m.eph),
+        epv_m=acc(m.epv),
+        fix_type=int(m.fix_type),
+        satellites_visible=int(m.satellites_visible),
+    )
+
+
+def state_from_hil_state_quaternion(m) -> StateQuaternionMeasurement:
+    return StateQuaternionMeasurement(
+        time_usec=int(m.time_usec),
+        q_ned_frd=tuple(m.attitude_quaternion),  # type: ignore[arg-type]
+        body_rate_frd_radps=(m.rollspeed, m.pitchspeed, m.yawspeed),
+        lat_deg=m.lat * 1e-7,
+        lon_deg=m.lon * 1e-7,
+        alt_m=m.alt * 1e-3,
+        vel_ned_mps=(m.vx / 100.0, m.vy / 100.0, m.vz / 100.0),
+        accel_frd_mps2=(m.xacc * 1e-3 * G0, m.yacc * 1e-3 * G0, m.zacc * 1e-3 * G0),
+    )
+
+
+def odometry_from_msg(m) -> OdometryMeasurement:
+    return OdometryMeasurement(
+        time_usec=int(m.time_usec),
+        position_ned_m=(m.x, m.y, m.z),
+        q_ned_frd=tuple(m.q),  # type: ignore[arg-type]
+        velocity_frd_mps=(m.vx, m.vy, m.vz),
+        body_rate_frd_radps=(m.rollspeed, m.pitchspeed, m.yawspeed),
+    )
+
+
+def actuator_fields(u_applied, armed: bool, lockstep: bool) -> tuple[list[float], int, int]:
+    """(controls[16], mode, flags) of HIL_ACTUATOR_CONTROLS for the applied inputs."""
+    controls = wire.controls_from_inputs(u_applied) if armed else [0.0] * 16
+    mode = wire.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    flags = wire.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
+    return controls, mode, flags

@@ -1,0 +1,124 @@
+"""Flight logic and reference governor: pure, no sockets."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot.flight.governor import Limits, Segment, quintic_coeffs, quintic_eval
+from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, FlightLogic
+from autopilot.params import FlightParams
+from autopilot.types import Reference, VehicleState
+
+LIM = Limits(2.0, 1.0, 1.0, 1.0, 0.7, 1.0)
+
+
+def test_quintic_meets_boundary_conditions() -> None:
+    c = quintic_coeffs(1.0, 0.5, -0.2, 4.0, 0.1, 0.3, 2.5)
+    p0, v0, a0, _ = quintic_eval(c, 0.0)
+    p1, v1, a1, _ = quintic_eval(c, 2.5)
+    assert (p0, v0, a0) == pytest.approx((1.0, 0.5, -0.2))
+    assert (p1, v1, a1) == pytest.approx((4.0, 0.1, 0.3), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "start",
+    [
+        Reference(),
+        Reference(
+            position_m=(1.0, -2.0, 3.0), velocity_mps=(1.5, 0.0, -0.8), accel_mps2=(0.5, 0.2, 0.0)
+        ),
+    ],
+)
+def test_segment_stays_within_limits_and_ends_at_rest(start: Reference) -> None:
+    target = (10.0, 5.0, 8.0)
+    seg = Segment(start, target, math.radians(90), LIM)
+    tol = 1.06  # the planner checks 24 samples with 5 % slack; densely sampled peaks stay close
+    for k in range(2001):
+        r = seg.sample(seg.duration_s * k / 2000)
+        assert math.hypot(*r.velocity_mps[:2]) <= LIM.speed_xy_mps * tol
+        assert math.hypot(*r.accel_mps2[:2]) <= LIM.accel_xy_mps2 * tol
+        assert r.accel_mps2[2] <= LIM.accel_up_mps2 * tol
+        assert r.velocity_mps[2] <= LIM.speed_up_mps * tol
+    end = seg.sample(seg.duration_s + 1.0)
+    assert end.position_m == pytest.approx(target, abs=1e-9)
+    assert end.velocity_mps == pytest.approx((0, 0, 0), abs=1e-9)
+    assert end.yaw_rad == pytest.approx(math.radians(90))
+    # Starting from the given state: no jump.
+    r0 = seg.sample(0.0)
+    assert r0.position_m == pytest.approx(start.position_m)
+    assert r0.velocity_mps == pytest.approx(start.velocity_mps)
+
+
+def test_segment_takes_the_short_way_round_in_yaw() -> None:
+    seg = Segment(Reference(yaw_rad=math.radians(170)), (0, 0, 0), math.radians(-170), LIM)
+    mid = seg.sample(seg.duration_s / 2)
+    assert abs(math.remainder(mid.yaw_rad - math.pi, 2 * math.pi)) < math.radians(1)
+
+
+def _logic() -> FlightLogic:
+    return FlightLogic(FlightParams(), hover_thrust_n=0.8 * 9.81)
+
+
+def _fly(fl: FlightLogic, t0: float, t1: float, dt: float = 0.01, u1: float = 7.85) -> float:
+    """Perfect tracking: the state follows the reference exactly."""
+    t = t0
+    state = VehicleState()
+    while t < t1:
+        out = fl.update(t, state, u1)
+        r = out.reference
+        state = VehicleState(position_m=r.position_m, velocity_mps=r.velocity_mps)
+        t += dt
+    return t
+
+
+def test_arm_requires_a_valid_estimate_unless_forced() -> None:
+    fl = _logic()
+    ok, why = fl.arm(estimate_ok=False)
+    assert not ok and "estimator" in why
+    assert fl.arm(estimate_ok=False, force=True)[0]
+    assert fl.armed
+
+
+def test_takeoff_hold_land_disarm() -> None:
+    fl = _logic()
+    assert not fl.takeoff(2.0)[0]  # disarmed
+    fl.update(0.0, VehicleState(), 0.0)
+    assert fl.arm(True)[0]
+    out = fl.update(0.01, VehicleState(), 0.0)
+    assert not out.motors_on and out.reset_controller  # armed, idle on the ground
+    assert fl.takeoff(2.0)[0]
+    assert fl.mode == "AUTO.TAKEOFF"
+    t = _fly(fl, 0.02, 30.0)
+    assert fl.mode == "AUTO.LOITER" and fl.landed_state == LANDED_IN_AIR
+    assert fl._ref.position_m[2] == pytest.approx(2.0, abs=1e-6)
+    # climb never asked for more than the up-acceleration limit
+    assert fl.land()[0]
+    # descend with perfect tracking until z reaches 0, then sit on the ground with low thrust
+    state = VehicleState(position_m=(0, 0, 2.0))
+    while t < 60.0 and fl.armed:
+        out = fl.update(t, state, 7.85 if state.position_m[2] > 0 else 3.0)
+        z = max(0.0, out.reference.position_m[2])
+        vz = out.reference.velocity_mps[2] if z > 0 else 0.0
+        state = VehicleState(position_m=(0, 0, z), velocity_mps=(0, 0, vz))
+        t += 0.01
+    assert not fl.armed and fl.landed_state == LANDED_ON_GROUND
+    # 2 m at 0.5 m/s is 4 s, plus the ramp, plus 1 s of detection
+    assert 30.0 + 4.0 < t < 30.0 + 8.0
+
+
+def test_takeoff_rejects_nonsense_altitudes() -> None:
+    fl = _logic()
+    fl.arm(True)
+    for alt in (math.nan, math.inf, -1.0, 0.0, 1e6):
+        assert not fl.takeoff(alt)[0]
+
+
+def test_disarm_in_air_needs_force() -> None:
+    fl = _logic()
+    fl.arm(True)
+    fl.takeoff(2.0)
+    _fly(fl, 0.0, 20.0)
+    assert not fl.disarm()[0]
+    assert fl.disarm(force=True)[0]
