@@ -1,0 +1,86 @@
+"""External disturbances D_t (world ENU, m/s^2) and D_tau (rad/s^2, added to Omega_dot).
+
+Each model is a pure function of time (seeded at construction), so RK4 can sample it at any
+substep time and a run is reproducible from its seed. The uncertainty terms Delta(xi),
+Delta(eta) depend on the state and live in `simplant.model`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from simplant.config import DisturbanceParams
+from simplant.model import DisturbanceFn, Vec3
+
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+class PaperDisturbance:
+    """The paper's D_t = [sin t]*3, D_tau = [4 sin t]*3 (amplitudes, rate, phase configurable)."""
+
+    def __init__(self, p: DisturbanceParams) -> None:
+        self._at = p.force_amplitude_mps2
+        self._ar = p.torque_amplitude_radps2
+        self._w = p.omega_radps
+        self._ph = p.phase_rad
+
+    def __call__(self, t_s: float) -> tuple[Vec3, Vec3]:
+        s = math.sin(self._w * t_s + self._ph)
+        at, ar = self._at, self._ar
+        return (at[0] * s, at[1] * s, at[2] * s), (ar[0] * s, ar[1] * s, ar[2] * s)
+
+
+class ConstantDisturbance:
+    def __init__(self, p: DisturbanceParams) -> None:
+        self._v = (tuple(p.force_constant_mps2), tuple(p.torque_constant_radps2))
+
+    def __call__(self, t_s: float) -> tuple[Vec3, Vec3]:
+        return self._v  # type: ignore[return-value]
+
+
+class GustDisturbance:
+    """Constant part + a sum of sinusoids per axis: a cheap, smooth, seeded stand-in for
+    turbulence. Per axis, `n` components with frequencies log-spaced over the band (each
+    jittered within its slot) and random phases; equal amplitudes A = rms sqrt(2 / n), so the
+    long-run RMS of each axis about its mean is the configured one."""
+
+    def __init__(self, p: DisturbanceParams, rng: np.random.Generator) -> None:
+        n = p.gust_components
+        lo, hi = p.gust_band_hz
+        edges = np.geomspace(lo, hi if hi > lo else lo * 1.0000001, n + 1)
+        self._mean = tuple(p.force_constant_mps2) + tuple(p.torque_constant_radps2)
+        rms = tuple(p.gust_force_rms_mps2) + tuple(p.gust_torque_rms_radps2)
+        self._axes: list[list[tuple[float, float, float]]] = []
+        for axis in range(6):
+            f_hz = edges[:-1] * (edges[1:] / edges[:-1]) ** rng.uniform(0.0, 1.0, n)
+            phase = rng.uniform(0.0, 2.0 * math.pi, n)
+            amp = rms[axis] * math.sqrt(2.0 / n)
+            self._axes.append(
+                [
+                    (amp, 2.0 * math.pi * float(f), float(ph))
+                    for f, ph in zip(f_hz, phase, strict=True)
+                ]
+            )
+
+    def __call__(self, t_s: float) -> tuple[Vec3, Vec3]:
+        sin = math.sin
+        v = [
+            m + sum(a * sin(w * t_s + ph) for a, w, ph in comps)
+            for m, comps in zip(self._mean, self._axes, strict=True)
+        ]
+        return (v[0], v[1], v[2]), (v[3], v[4], v[5])
+
+
+def make_disturbance(p: DisturbanceParams, rng: np.random.Generator) -> DisturbanceFn | None:
+    """The disturbance function of a scenario, or None when it is off."""
+    if p.model == "off":
+        return None
+    if p.model == "paper":
+        return PaperDisturbance(p)
+    if p.model == "constant":
+        return ConstantDisturbance(p)
+    if p.model == "gust":
+        return GustDisturbance(p, rng)
+    raise ValueError(f"unknown disturbance model {p.model!r}")

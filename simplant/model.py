@@ -1,0 +1,207 @@
+"""The paper's quadrotor model as pure functions of plain floats (the per-step hot path).
+
+State s, a 12-tuple, internal frame (world ENU, z up; body FLU):
+    (x, y, z,  vx, vy, vz,  phi, theta, psi,  w1, w2, w3)
+     xi (m)    beta (m/s)   eta (rad, ZYX)    Omega (rad/s)
+Inputs u = (u1 thrust N, u2, u3, u4); torque L Sigma = (l u2, l u3, u4), body FLU.
+
+kinematics "paper" (the paper, literally):
+    xi_dot    = beta
+    beta_dot  = R(eta) e3 u1 / m - g e3 + Delta(xi) + D_t
+    eta_dot   = Omega
+    Omega_dot = J^-1 L Sigma - J^-1 (Omega x J Omega) + Delta(eta) + D_tau
+with Delta(xi) = k_d xi / m and Delta(eta) = k_eta eta / J (elementwise).
+kinematics "rigid_body" (`simplant.rigid_body`): Omega is the body rate and
+eta_dot = W(eta) Omega; everything else is the same.
+
+D_t and D_tau are arguments (the caller evaluates them at the substep's time), so these
+functions stay pure and the integrator decides where in time to sample them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+Vec3 = tuple[float, float, float]
+State = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
+Inputs = tuple[float, float, float, float]
+DisturbanceFn = Callable[[float], tuple[Vec3, Vec3]]  # t_s -> (D_t m/s^2, D_tau rad/s^2)
+
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+_sin, _cos = math.sin, math.cos
+
+
+@dataclass(frozen=True, slots=True)
+class ModelParams:
+    """Flattened, precomputed constants of one model (what the derivative reads).
+
+    kd_* = k_d / m (1/s^2) and keta_* = k_eta / J (1/s^2): zero when uncertainty is off.
+    """
+
+    mass_kg: float = 0.8
+    gravity_mps2: float = 9.81
+    jx: float = 0.01567
+    jy: float = 0.01567
+    jz: float = 0.01567
+    arm_length_m: float = 0.2
+    kd_x: float = 0.0
+    kd_y: float = 0.0
+    kd_z: float = 0.0
+    keta_x: float = 0.0
+    keta_y: float = 0.0
+    keta_z: float = 0.0
+    rigid_body: bool = False
+
+
+def make_params(vehicle, uncertainty=None) -> ModelParams:
+    """ModelParams from a `VehicleParams` and an optional `UncertaintyParams` (None/disabled:
+    no uncertainty terms)."""
+    m = vehicle.mass_kg
+    jx, jy, jz = vehicle.inertia_kgm2
+    on = uncertainty is not None and uncertainty.enabled
+    kd = uncertainty.k_d if on else ZERO3
+    ke = uncertainty.k_eta if on else ZERO3
+    return ModelParams(
+        mass_kg=m,
+        gravity_mps2=vehicle.gravity_mps2,
+        jx=jx,
+        jy=jy,
+        jz=jz,
+        arm_length_m=vehicle.arm_length_m,
+        kd_x=kd[0] / m,
+        kd_y=kd[1] / m,
+        kd_z=kd[2] / m,
+        keta_x=ke[0] / jx,
+        keta_y=ke[1] / jy,
+        keta_z=ke[2] / jz,
+        rigid_body=vehicle.kinematics == "rigid_body",
+    )
+
+
+def thrust_axis(phi: float, theta: float, psi: float) -> Vec3:
+    """R(eta) e3: the body z axis in world ENU (third column of `quadsil.frames.rotmat_internal`,
+    written out here because it is on the hot path; a test checks the two agree)."""
+    cf, sf = _cos(phi), _sin(phi)
+    ct, st = _cos(theta), _sin(theta)
+    cp, sp = _cos(psi), _sin(psi)
+    return (cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf)
+
+
+def uncertainty_terms(s: State, p: ModelParams) -> tuple[Vec3, Vec3]:
+    """(Delta(xi) m/s^2, Delta(eta) rad/s^2) at state s."""
+    return (
+        (p.kd_x * s[0], p.kd_y * s[1], p.kd_z * s[2]),
+        (p.keta_x * s[6], p.keta_y * s[7], p.keta_z * s[8]),
+    )
+
+
+def derivative_paper(s: State, u: Inputs, p: ModelParams, d_t: Vec3, d_tau: Vec3) -> State:
+    """s_dot of the paper's model (eta_dot = Omega). u is the applied (saturated) input."""
+    x, y, z, vx, vy, vz, phi, th, psi, w1, w2, w3 = s
+    cf, sf = _cos(phi), _sin(phi)
+    ct, st = _cos(th), _sin(th)
+    cp, sp = _cos(psi), _sin(psi)
+    a = u[0] / p.mass_kg
+    ax = a * (cp * st * cf + sp * sf) + p.kd_x * x + d_t[0]
+    ay = a * (sp * st * cf - cp * sf) + p.kd_y * y + d_t[1]
+    az = a * ct * cf - p.gravity_mps2 + p.kd_z * z + d_t[2]
+    jx, jy, jz = p.jx, p.jy, p.jz
+    l = p.arm_length_m
+    # Omega x (J Omega); zero for the paper's isotropic J, kept for general J.
+    cx = (jz - jy) * w2 * w3
+    cy = (jx - jz) * w3 * w1
+    cz = (jy - jx) * w1 * w2
+    dw1 = (l * u[1] - cx) / jx + p.keta_x * phi + d_tau[0]
+    dw2 = (l * u[2] - cy) / jy + p.keta_y * th + d_tau[1]
+    dw3 = (u[3] - cz) / jz + p.keta_z * psi + d_tau[2]
+    return (vx, vy, vz, ax, ay, az, w1, w2, w3, dw1, dw2, dw3)
+
+
+def derivative(s: State, u: Inputs, p: ModelParams, d_t: Vec3, d_tau: Vec3) -> State:
+    """s_dot for whichever kinematics `p` selects."""
+    if p.rigid_body:
+        from simplant.rigid_body import derivative_rigid_body
+
+        return derivative_rigid_body(s, u, p, d_t, d_tau)
+    return derivative_paper(s, u, p, d_t, d_tau)
+
+
+def derivative_fn(p: ModelParams) -> Callable[[State, Inputs, ModelParams, Vec3, Vec3], State]:
+    """The derivative function for `p` (resolve once, call many times)."""
+    if p.rigid_body:
+        from simplant.rigid_body import derivative_rigid_body
+
+        return derivative_rigid_body
+    return derivative_paper
+
+
+def rk4_step(
+    f: Callable[[State, Inputs, ModelParams, Vec3, Vec3], State],
+    s: State,
+    u: Inputs,
+    p: ModelParams,
+    t_s: float,
+    h_s: float,
+    dist: DisturbanceFn | None = None,
+) -> State:
+    """One classical RK4 step of length h_s from time t_s, input u held (ZOH).
+
+    `dist(t)` gives (D_t, D_tau) at time t; it is sampled at t, t + h/2 (once, shared by
+    k2 and k3) and t + h. None: no disturbance.
+    """
+    if dist is None:
+        d0t = d0r = dmt = dmr = d1t = d1r = ZERO3
+    else:
+        d0t, d0r = dist(t_s)
+        dmt, dmr = dist(t_s + 0.5 * h_s)
+        d1t, d1r = dist(t_s + h_s)
+    hh = 0.5 * h_s
+    k1 = f(s, u, p, d0t, d0r)
+    k2 = f(tuple([a + hh * b for a, b in zip(s, k1, strict=True)]), u, p, dmt, dmr)
+    k3 = f(tuple([a + hh * b for a, b in zip(s, k2, strict=True)]), u, p, dmt, dmr)
+    k4 = f(tuple([a + h_s * b for a, b in zip(s, k3, strict=True)]), u, p, d1t, d1r)
+    h6 = h_s / 6.0
+    return tuple(
+        [
+            a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
+            for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+        ]
+    )  # type: ignore[return-value]
+
+
+def saturate(u: Inputs, thrust_max_n: float, moment_max: float) -> Inputs:
+    """Actuator saturation: u1 in [0, thrust_max_n], |u2|, |u3|, |u4| <= moment_max.
+    Non-finite entries count as 0 (the wire contract's rule)."""
+    u1, u2, u3, u4 = (float(v) if math.isfinite(v) else 0.0 for v in u)
+    return (
+        0.0 if u1 < 0.0 else thrust_max_n if u1 > thrust_max_n else u1,
+        -moment_max if u2 < -moment_max else moment_max if u2 > moment_max else u2,
+        -moment_max if u3 < -moment_max else moment_max if u3 > moment_max else u3,
+        -moment_max if u4 < -moment_max else moment_max if u4 > moment_max else u4,
+    )
+
+
+def euler_kinematics(phi: float, theta: float) -> tuple[Vec3, Vec3, Vec3]:
+    """W(eta): body rates (FLU) -> ZYX Euler rates, eta_dot = W omega_b (rows)."""
+    cf, sf = _cos(phi), _sin(phi)
+    ct, tt = _cos(theta), math.tan(theta)
+    return ((1.0, sf * tt, cf * tt), (0.0, cf, -sf), (0.0, sf / ct, cf / ct))
+
+
+def body_rates_from_euler_rates(phi: float, theta: float, eta_dot: Vec3) -> Vec3:
+    """omega_b = W(eta)^-1 eta_dot (body FLU, rad/s); W^-1 is regular at every attitude."""
+    cf, sf = _cos(phi), _sin(phi)
+    ct, st = _cos(theta), _sin(theta)
+    dphi, dth, dpsi = eta_dot
+    return (dphi - st * dpsi, cf * dth + sf * ct * dpsi, -sf * dth + cf * ct * dpsi)
+
+
+def euler_rates_from_body_rates(phi: float, theta: float, omega_b: Vec3) -> Vec3:
+    """eta_dot = W(eta) omega_b (rad/s); singular at theta = +-90 deg (Assumption 4)."""
+    cf, sf = _cos(phi), _sin(phi)
+    ct, tt = _cos(theta), math.tan(theta)
+    p, q, r = omega_b
+    return (p + (sf * q + cf * r) * tt, cf * q - sf * r, (sf * q + cf * r) / ct)
