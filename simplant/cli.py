@@ -1,0 +1,152 @@
+"""`simplant`: the plant as a MAVLink HIL simulator process (as jMAVSim or Gazebo for PX4).
+
+    simplant --link udpin:127.0.0.1:4560 [--realtime] [--rate HZ] [--physics-rate HZ]
+             [--vehicle FILE] [--scenario FILE] [--seed N] [--ideal] [--duration S]
+             [--lockstep-timeout S] [--log FILE]
+
+Prints one status line on start, the link counters as one JSON line at exit; SIGINT/SIGTERM
+stop it cleanly (exit 0). A bad vehicle/scenario file or option exits 2 with 'file: key:
+problem' on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+from collections.abc import Sequence
+
+from quadsil import wire
+from quadsil.tomlconfig import ConfigError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="simplant",
+        description="The paper's quadrotor as a MAVLink 2 HIL simulator (lockstep by default).",
+    )
+    p.add_argument(
+        "--link",
+        default=wire.DEFAULT_PLANT_LISTEN,
+        metavar="URL",
+        help="pymavlink connection string (default %(default)s; the plant waits for the peer)",
+    )
+    p.add_argument("--realtime", action="store_true", help="step on the wall clock")
+    p.add_argument(
+        "--rate", type=float, default=500.0, metavar="HZ", help="HIL exchange rate (500)"
+    )
+    p.add_argument(
+        "--physics-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="RK4 rate, a multiple of --rate (default: the scenario's, 1000)",
+    )
+    p.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle TOML or name")
+    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML or name")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="noise/gust seed (0)")
+    p.add_argument("--ideal", action="store_true", help="no noise, uncertainty or disturbances")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S simulated seconds (default: run until stopped)",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="re-send a step unanswered for S wall seconds (0.5)",
+    )
+    p.add_argument("--log", default=None, metavar="FILE", help="CSV of every step")
+    return p
+
+
+def _fail(msg: str, code: int = 2) -> int:
+    print(f"simplant: error: {msg}", file=sys.stderr, flush=True)
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("rate", "physics_rate", "duration", "lockstep_timeout"):
+        v = getattr(args, name)
+        if v is not None and not (math.isfinite(v) and v >= 0.0):
+            return _fail(f"--{name.replace('_', '-')}: must be a finite number >= 0, got {v}")
+    if args.rate <= 0.0 or args.lockstep_timeout <= 0.0:
+        return _fail("--rate and --lockstep-timeout must be > 0")
+
+    from simplant.hil import HilConfig, HilServer
+    from simplant.plant import Plant
+
+    try:
+        plant = Plant.from_files(
+            vehicle=args.vehicle,
+            scenario=args.scenario,
+            seed=args.seed,
+            ideal=args.ideal,
+            physics_rate_hz=args.physics_rate,
+        )
+        substeps = plant.substeps(1.0 / args.rate)
+    except ConfigError as e:
+        return _fail(str(e))
+    except ValueError as e:
+        return _fail(f"--rate/--physics-rate: {e}")
+
+    config = HilConfig(
+        link=args.link,
+        realtime=args.realtime,
+        rate_hz=args.rate,
+        lockstep_timeout_s=args.lockstep_timeout,
+        duration_s=args.duration,
+        log_path=args.log,
+    )
+    server = HilServer(plant, config)
+    try:
+        server.open()
+    except (OSError, ValueError) as e:
+        return _fail(f"--link {args.link}: {e}", 1)
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        server.stop()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+    mode = "realtime" if args.realtime else f"lockstep (timeout {args.lockstep_timeout:g} s)"
+    print(
+        f"simplant: link {args.link} (bound {_addr(server.local_address)}), mode {mode}, "
+        f"rate {args.rate:g} Hz, physics {plant.physics_rate_hz:g} Hz ({substeps} substeps), "
+        f"vehicle {plant.vehicle.name}, scenario {plant.scenario.name}, seed {args.seed}"
+        f"{', ideal' if args.ideal else ''}",
+        flush=True,
+    )
+    try:
+        counters = server.run()
+    finally:
+        server.close()
+    s = counters.summary()
+    t_s = server.time_usec(server.k) * 1e-6
+    print(
+        f"simplant: stopped at t = {t_s:.3f} s after {s['steps']} steps, "
+        f"{s['resends']} resends, {s['stale_controls']} stale, "
+        f"{s['nonfinite_controls']} non-finite, {s['malformed']} malformed, "
+        f"{s['late_steps']} late",
+        flush=True,
+    )
+    print("simplant: stats " + json.dumps(s, allow_nan=False, default=str), flush=True)
+    return 0
+
+
+def _addr(a: object) -> str:
+    if isinstance(a, tuple) and len(a) == 2:
+        return f"{a[0]}:{a[1]}"
+    return str(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
