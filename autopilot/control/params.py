@@ -1,0 +1,196 @@
+"""Controller parameters: dataclasses whose defaults are the paper's table (gains.toml mirrors
+them), loaded with `quadsil.tomlconfig` so a bad file says 'file: key: problem'.
+
+Vectors are diagonal entries (x, y, z) or (phi, theta, psi). The [vehicle] table is the NOMINAL
+model the controller assumes; the autopilot never reads the plant's files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from quadsil import tomlconfig
+from quadsil.tomlconfig import spec
+
+V3 = tuple[float, float, float]
+DEFAULT_GAINS_PATH = Path(__file__).with_name("gains.toml")
+
+
+def _pos(unit: str = "", doc: str = "") -> dict:
+    return spec(min=0.0, exclusive_min=True, unit=unit, doc=doc)
+
+
+def _nonneg(unit: str = "", doc: str = "") -> dict:
+    return spec(min=0.0, unit=unit, doc=doc)
+
+
+@dataclass(frozen=True)
+class VehicleNominal:
+    mass_kg: float = field(default=0.8, metadata=_pos("kg", "nominal mass"))
+    inertia_kgm2: V3 = field(
+        default=(0.01567, 0.01567, 0.01567), metadata=_pos("kg m^2", "J diagonal")
+    )
+    arm_m: float = field(default=0.2, metadata=_pos("m", "arm length l"))
+    g_mps2: float = field(default=9.81, metadata=_pos("m/s^2", "gravity"))
+
+
+@dataclass(frozen=True)
+class Limits:
+    thrust_min_n: float = field(default=0.0, metadata=_nonneg("N", "lowest thrust"))
+    thrust_max_n: float = field(default=9.0, metadata=_pos("N", "highest thrust"))
+    moment_max: float = field(default=8.0, metadata=_pos("", "|u2|,|u3|,|u4| limit (paper units)"))
+    ua_z_min_mps2: float = field(
+        default=0.5, metadata=_pos("m/s^2", "floor of the vertical specific-thrust demand")
+    )
+    tilt_max_deg: float = field(
+        default=0.0, metadata=spec(min=0.0, max=89.0, unit="deg", doc="tilt limit; 0 = off (paper)")
+    )
+
+    def validate(self) -> None:
+        if self.thrust_max_n <= self.thrust_min_n:
+            raise ValueError("thrust_max_n must exceed thrust_min_n")
+
+
+@dataclass(frozen=True)
+class CommandFilterParams:
+    omega_n_radps: float = field(default=50.0, metadata=_pos("rad/s", "natural frequency"))
+    zeta: float = field(default=1.0, metadata=_pos("", "damping ratio"))
+
+
+@dataclass(frozen=True)
+class RBFParams:
+    n_nodes: int = field(default=7, metadata=spec(min=1, max=64, doc="Gaussian nodes per network"))
+    spread: float = field(
+        default=1.5, metadata=_nonneg("", "centres in [-spread, spread] (diagonal)")
+    )
+    width: float = field(default=2.0, metadata=_pos("", "Gaussian width b"))
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """Switches for the paper's components (all on = the paper)."""
+
+    network: bool = True
+    observers: bool = True
+    auxiliary: bool = True
+    finite_time: bool = True
+
+
+@dataclass(frozen=True)
+class FiniteTimeGains:
+    """The paper's table."""
+
+    c1: V3 = field(default=(5.0, 5.0, 5.0), metadata=_pos("1/s", "position auxiliary c1"))
+    c2: V3 = field(default=(5.0, 5.0, 5.0), metadata=_pos("1/s", "position auxiliary c2"))
+    k1: V3 = field(default=(2.0, 3.0, 1.3), metadata=_pos("1/s"))
+    k2: V3 = field(default=(4.0, 3.0, 4.0), metadata=_pos("1/s"))
+    p1: V3 = field(default=(5.0, 5.0, 5.0), metadata=_pos("1/s", "attitude auxiliary p1"))
+    p2: V3 = field(default=(5.0, 5.0, 5.0), metadata=_pos("1/s", "attitude auxiliary p2"))
+    m1: V3 = field(default=(20.0, 20.0, 20.0), metadata=_pos("1/s"))
+    m2: V3 = field(default=(30.0, 30.0, 30.0), metadata=_pos("1/s"))
+    Lambda: float = field(default=1.0, metadata=_nonneg("", "position weight rate (Lambda = x I)"))
+    Upsilon: float = field(
+        default=1.0, metadata=_nonneg("", "attitude weight rate (Upsilon = x I)")
+    )
+    L1: V3 = field(default=(5.0, 5.0, 5.0), metadata=_pos("1/s", "position observer gain"))
+    L2: V3 = field(default=(30.0, 30.0, 30.0), metadata=_pos("1/s", "attitude observer gain"))
+    rho1: float = field(default=0.5, metadata=_nonneg("1/s", "position leakage"))
+    rho2: float = field(default=0.5, metadata=_nonneg("1/s", "attitude leakage"))
+    fa1: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg())
+    fa2: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg())
+    fb1: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg())
+    fb2: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg())
+    Va: float = field(default=0.9, metadata=spec(min=0.5, max=1.0, exclusive_min=True))
+    sig_eps: float = field(default=1e-3, metadata=_pos("", "regularisation of sig' at 0"))
+    rbf: RBFParams = field(default_factory=RBFParams)
+    command_filter: CommandFilterParams = field(default_factory=CommandFilterParams)
+    ablation: Ablation = field(default_factory=Ablation)
+
+
+@dataclass(frozen=True)
+class PIDAxes:
+    kp: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg())
+    ki: V3 = field(default=(0.0, 0.0, 0.0), metadata=_nonneg())
+    kd: V3 = field(default=(0.0, 0.0, 0.0), metadata=_nonneg())
+    i_max: V3 = field(
+        default=(2.0, 2.0, 2.0), metadata=_nonneg("", "integral term clamp (output units)")
+    )
+
+
+def _pid_pos() -> PIDAxes:
+    return PIDAxes(
+        kp=(16.0, 16.0, 16.0), ki=(8.0, 8.0, 8.0), kd=(8.0, 8.0, 8.0), i_max=(2.0, 2.0, 2.0)
+    )
+
+
+def _pid_att() -> PIDAxes:
+    return PIDAxes(
+        kp=(400.0, 400.0, 400.0),
+        ki=(200.0, 200.0, 200.0),
+        kd=(40.0, 40.0, 40.0),
+        i_max=(20.0, 20.0, 20.0),
+    )
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Cascaded PID: position PID -> specific thrust vector; Euler-angle PID -> angular accel.
+
+    Outputs are accelerations (m/s^2, rad/s^2), turned into u1..u4 with the nominal model.
+    Anti-windup: conditional integration (the integrator freezes while the output it feeds is
+    saturated in the direction the error pushes) plus a clamp of the integral term.
+    """
+
+    position: PIDAxes = field(default_factory=_pid_pos)
+    attitude: PIDAxes = field(default_factory=_pid_att)
+    accel_feedforward: bool = (
+        True  # add the reference acceleration (as the paper's alpha1_dot does)
+    )
+    command_filter: CommandFilterParams = field(default_factory=CommandFilterParams)
+
+
+@dataclass(frozen=True)
+class SMCAxes:
+    lam: V3 = field(default=(1.0, 1.0, 1.0), metadata=_pos("1/s", "sliding surface slope"))
+    k_lin: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg("1/s", "linear reaching gain"))
+    k_sw: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg("", "switching gain (accel units)"))
+    phi: V3 = field(default=(0.1, 0.1, 0.1), metadata=_pos("", "boundary-layer width"))
+
+
+def _smc_pos() -> SMCAxes:
+    return SMCAxes(
+        lam=(3.0, 3.0, 3.0), k_lin=(3.0, 3.0, 3.0), k_sw=(1.5, 1.5, 1.5), phi=(0.05, 0.05, 0.05)
+    )
+
+
+def _smc_att() -> SMCAxes:
+    return SMCAxes(
+        lam=(20.0, 20.0, 20.0), k_lin=(20.0, 20.0, 20.0), k_sw=(5.0, 5.0, 5.0), phi=(0.2, 0.2, 0.2)
+    )
+
+
+@dataclass(frozen=True)
+class SMCGains:
+    """Sliding mode: s = e_dot + lam e per axis, accel = ref_ddot - lam e_dot - k_lin s
+    - k_sw sat(s/phi) (boundary layer phi instead of sign(s))."""
+
+    position: SMCAxes = field(default_factory=_smc_pos)
+    attitude: SMCAxes = field(default_factory=_smc_att)
+    command_filter: CommandFilterParams = field(default_factory=CommandFilterParams)
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Everything in gains.toml."""
+
+    vehicle: VehicleNominal = field(default_factory=VehicleNominal)
+    limits: Limits = field(default_factory=Limits)
+    ft: FiniteTimeGains = field(default_factory=FiniteTimeGains)
+    pid: PIDGains = field(default_factory=PIDGains)
+    smc: SMCGains = field(default_factory=SMCGains)
+
+
+def load_params(path: str | Path | None = None) -> ControlParams:
+    """gains.toml (the shipped defaults) or another file with the same tables."""
+    return tomlconfig.load(ControlParams, DEFAULT_GAINS_PATH if path is None else path)
