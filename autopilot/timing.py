@@ -1,0 +1,240 @@
+"""Always-on timing instrumentation: fixed-bin histograms in microseconds, O(1) per sample.
+
+Figures (the names are the keys of `results/bench/bench.json` and of the zenoh `timing` topic):
+
+- `period_error_us`: |actual period - nominal period| of the control loop (jitter);
+- `sensor_to_actuator_us`: HIL_SENSOR received -> HIL_ACTUATOR_CONTROLS sent;
+- `controller_us`: controller compute time per iteration;
+- `estimator_us`: estimator compute time per iteration (summed over the sensor messages it ate).
+
+The plant's `round_trip_us` uses the same `TimingStat`.
+
+Binning is HDR-like: 1 us wide bins below 128 us, then 64 log-spaced bins per octave up to
+2^27 us (134 s), so a percentile read from the bins is within 1/128 (0.8 %) of the truth, or
+0.5 us below 128 us. Values beyond the range land in the last bin (the exact max is kept
+separately). A sample costs a frexp, a few integer ops and two list increments (~1 us per
+sample in CPython); a percentile read costs one `itertools.accumulate` over the bins (C speed,
+~15 us for the 1408 bins) plus a bisect per percentile.
+
+Each stat keeps two histograms: the whole run (for the report) and a rolling window of the
+last `window` samples (for live telemetry), the latter via a ring buffer of bin indices, so
+evicting the oldest sample is O(1) too.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left
+from collections.abc import Iterable, Sequence
+from itertools import accumulate
+
+LINEAR_US = 128  # 1 us bins in [0, 128) us
+SUB_BINS = 64  # log bins per octave above that
+_LIN_EXP = 8  # frexp exponent of values in [128, 256): 128 = 0.5 * 2**8
+MAX_EXP = 28  # last octave: [2**26, 2**27) us, frexp exponent 27; beyond -> last bin
+N_BINS = LINEAR_US + (MAX_EXP - _LIN_EXP) * SUB_BINS
+
+FIGURES = ("period_error_us", "sensor_to_actuator_us", "controller_us", "estimator_us")
+DEFAULT_PERCENTILES = (50.0, 90.0, 99.0, 99.9)
+
+
+def bin_index(value_us: float) -> int:
+    """Bin of a value in microseconds (negative or NaN values count as 0)."""
+    if not value_us >= LINEAR_US:  # also catches NaN
+        return int(value_us) if value_us > 0.0 else 0
+    m, e = math.frexp(value_us)  # value = m * 2**e, m in [0.5, 1)
+    if e >= MAX_EXP:
+        return N_BINS - 1
+    return LINEAR_US + (e - _LIN_EXP) * SUB_BINS + int((m - 0.5) * (2 * SUB_BINS))
+
+
+def bin_edges(index: int) -> tuple[float, float]:
+    """[lower, upper) edges of a bin, in microseconds."""
+    if index < LINEAR_US:
+        return float(index), float(index + 1)
+    octave, sub = divmod(index - LINEAR_US, SUB_BINS)
+    scale = 2.0 ** (octave + _LIN_EXP)
+    width = scale / (2 * SUB_BINS)
+    lower = 0.5 * scale + sub * width
+    return lower, lower + width
+
+
+def _bin_value(index: int) -> float:
+    lo, hi = bin_edges(index)
+    return 0.5 * (lo + hi)
+
+
+def percentiles_from_counts(
+    counts: Sequence[int], qs: Iterable[float], lo: float = -math.inf, hi: float = math.inf
+) -> list[float]:
+    """Percentiles (0..100) of the samples counted in `counts`, as bin midpoints clamped to
+    [lo, hi] (the exact min/max when known). NaN for an empty histogram. Nearest-rank:
+    the q-th percentile is the smallest value with at least q % of the samples at or below."""
+    cum = list(accumulate(counts))
+    total = cum[-1] if cum else 0
+    if total == 0:
+        return [math.nan for _ in qs]
+    out = []
+    for q in qs:
+        rank = max(1, math.ceil(total * q / 100.0 - 1e-9))
+        idx = bisect_left(cum, min(rank, total))
+        v = _bin_value(idx)
+        out.append(min(max(v, lo), hi))
+    return out
+
+
+class TimingStat:
+    """One figure: run histogram + rolling window histogram, exact count/min/max/sum."""
+
+    __slots__ = ("_pos", "_ring", "count", "counts", "max", "min", "roll_counts", "sum", "window")
+
+    def __init__(self, window: int = 1000) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1 sample, got {window}")
+        self.window = window
+        self.counts = [0] * N_BINS  # whole run
+        self.roll_counts = [0] * N_BINS  # last `window` samples
+        self._ring: list[int] = []
+        self._pos = 0
+        self.count = 0
+        self.sum = 0.0
+        self.min = math.inf
+        self.max = -math.inf
+
+    def add(self, value_us: float) -> None:
+        """Record one sample (microseconds). O(1)."""
+        i = bin_index(value_us)
+        self.counts[i] += 1
+        rc = self.roll_counts
+        rc[i] += 1
+        ring = self._ring
+        if len(ring) < self.window:
+            ring.append(i)
+        else:
+            p = self._pos
+            rc[ring[p]] -= 1
+            ring[p] = i
+            self._pos = p + 1 if p + 1 < self.window else 0
+        self.count += 1
+        if value_us == value_us:  # NaN never reaches min/max/sum
+            self.sum += value_us
+            if value_us < self.min:
+                self.min = value_us
+            if value_us > self.max:
+                self.max = value_us
+
+    @property
+    def rolling_count(self) -> int:
+        return len(self._ring)
+
+    def percentiles(
+        self, qs: Iterable[float] = DEFAULT_PERCENTILES, rolling: bool = False
+    ) -> list[float]:
+        """Percentiles of the run (default) or of the rolling window, in microseconds."""
+        if rolling:
+            return percentiles_from_counts(self.roll_counts, qs)
+        return percentiles_from_counts(self.counts, qs, self.min, self.max)
+
+    def rolling_summary(self) -> dict[str, float | int]:
+        """{n, p50, p90, p99, p999, max} over the rolling window (max = its top bin)."""
+        p50, p90, p99, p999, pmax = self.percentiles((50.0, 90.0, 99.0, 99.9, 100.0), True)
+        return {
+            "n": len(self._ring),
+            "p50": p50,
+            "p90": p90,
+            "p99": p99,
+            "p999": p999,
+            "max": min(pmax, self.max),
+        }
+
+    def run_summary(self) -> dict[str, float | int]:
+        """{n, mean, min, p50, p90, p99, p999, max} over the whole run (min/max exact)."""
+        p50, p90, p99, p999 = self.percentiles(DEFAULT_PERCENTILES)
+        n = self.count
+        return {
+            "n": n,
+            "mean": self.sum / n if n else math.nan,
+            "min": self.min if n else math.nan,
+            "p50": p50,
+            "p90": p90,
+            "p99": p99,
+            "p999": p999,
+            "max": self.max if n else math.nan,
+        }
+
+    def histogram(self, rolling: bool = False) -> list[tuple[float, float, int]]:
+        """Non-empty bins as (lower_us, upper_us, count), for plots and JSON reports."""
+        counts = self.roll_counts if rolling else self.counts
+        return [(*bin_edges(i), c) for i, c in enumerate(counts) if c]
+
+    def reset(self) -> None:
+        self.__init__(self.window)  # type: ignore[misc]
+
+
+class LoopTiming:
+    """The autopilot loop's four figures plus late-iteration accounting.
+
+    Per iteration the loop calls `tick(start_s)` with the iteration's start on its clock
+    (the monotonic clock in real time, simulation time in lockstep: then the error is the
+    plant's step irregularity, normally 0) and `add(figure, value_us)` for the others.
+    An iteration is *late* when its period exceeds the nominal one by more than
+    `late_after_us` (default: one whole period, i.e. a deadline missed by a full period).
+    """
+
+    def __init__(
+        self, rate_hz: float, window: int | None = None, late_after_us: float | None = None
+    ) -> None:
+        if not rate_hz > 0.0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.rate_hz = float(rate_hz)
+        self.period_us = 1e6 / self.rate_hz
+        win = window if window is not None else max(1, round(self.rate_hz))  # ~1 s
+        self.late_after_us = self.period_us if late_after_us is None else float(late_after_us)
+        self.stats: dict[str, TimingStat] = {f: TimingStat(win) for f in FIGURES}
+        self._period = self.stats["period_error_us"]
+        self.late_iterations = 0
+        self.iterations = 0
+        self.worst_period_error_us = 0.0  # signed: the largest lateness seen
+        self._last_start_s: float | None = None
+
+    def tick(self, start_s: float) -> float:
+        """Mark the start of an iteration; returns the signed period error in us (0 on the
+        first call, and after `restart()`)."""
+        self.iterations += 1
+        last = self._last_start_s
+        self._last_start_s = start_s
+        if last is None:
+            return 0.0
+        err_us = (start_s - last) * 1e6 - self.period_us
+        self._period.add(err_us if err_us >= 0.0 else -err_us)
+        if err_us > self.late_after_us:
+            self.late_iterations += 1
+        if err_us > self.worst_period_error_us:
+            self.worst_period_error_us = err_us
+        return err_us
+
+    def restart(self) -> None:
+        """Forget the last start (after a pause or a plant reset) so no bogus period counts."""
+        self._last_start_s = None
+
+    def add(self, figure: str, value_us: float) -> None:
+        """Record one sample of `sensor_to_actuator_us`, `controller_us` or `estimator_us`."""
+        self.stats[figure].add(value_us)
+
+    def payload(self) -> dict[str, object]:
+        """The zenoh `timing` payload: rolling percentiles of each figure + counters."""
+        out: dict[str, object] = {f: s.rolling_summary() for f, s in self.stats.items()}
+        out["rate_hz"] = self.rate_hz
+        out["iterations"] = self.iterations
+        out["late_iterations"] = self.late_iterations
+        out["window"] = self._period.window
+        return out
+
+    def report(self) -> dict[str, object]:
+        """The whole run, shaped like `results/bench/bench.json` (minus the plant's figure)."""
+        out: dict[str, object] = {f: s.run_summary() for f, s in self.stats.items()}
+        out["deadline_misses"] = self.late_iterations
+        out["iterations"] = self.iterations
+        out["rate_hz"] = self.rate_hz
+        out["worst_period_error_us"] = self.worst_period_error_us
+        return out
