@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from autopilot import telemetry_schema as schema
 from autopilot.flight.logic import LANDED_IN_AIR, Event, FlightLogic
 from autopilot.mavlink import plant_codec
 from autopilot.mavlink.gcs import (
@@ -68,12 +69,13 @@ class Autopilot:
     lockstep: bool = True
     telemetry: Any = None
     timing: Any = None
+    truth: Any = None  # a "truth" estimator fed HIL_STATE_QUATERNION, for telemetry only
     counters: Counters = field(default_factory=Counters)
+    controller_name: str = ""
     on_tick: Callable[[Autopilot], None] | None = None
     _t_s: float = 0.0
     _last_sensor_usec: int = -1
     _next_tick_s: float = 0.0
-    _last_tick_s: float | None = None
     _last_sensor_wall: float | None = None
     _u_applied: Inputs = ZERO_U
     _motors_on: bool = False
@@ -83,6 +85,7 @@ class Autopilot:
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
     _stop: bool = False
+    _truth_seen: bool = False
 
     # --- clock ----------------------------------------------------------------------------
     @property
@@ -156,7 +159,11 @@ class Autopilot:
         elif kind == "HIL_GPS":
             self.estimator.on_gps(plant_codec.gps_from_hil_gps(msg))
         elif kind == "HIL_STATE_QUATERNION":
-            self.estimator.on_state_quaternion(plant_codec.state_from_hil_state_quaternion(msg))
+            m = plant_codec.state_from_hil_state_quaternion(msg)
+            self.estimator.on_state_quaternion(m)
+            if self.truth is not None:
+                self.truth.on_state_quaternion(m)
+                self._truth_seen = True
         elif kind == "ODOMETRY":
             self.estimator.on_odometry(plant_codec.odometry_from_msg(msg))
 
@@ -202,9 +209,7 @@ class Autopilot:
         self.counters.control_ticks += 1
         if self.timing is not None:
             self.timing.add("estimator_us", est_us)
-            if self._last_tick_s is not None:
-                self.timing.add("period_error_us", abs(t - self._last_tick_s - self.period_s) * 1e6)
-        self._last_tick_s = t
+            self.timing.tick(t if self.lockstep else t_rx)
         state: VehicleState = self.estimator.state()
         health = self.estimator.health()
         if not health.valid and self.flight.armed:
@@ -232,10 +237,43 @@ class Autopilot:
             self._motors_on = True
             self._u_applied = u
             self._last_out = co
-        self._reference = out.reference
-        self._state = state
+        self._publish(t, state, out, health)
         if self.on_tick is not None:
             self.on_tick(self)
+
+    def _publish(self, t: float, state: VehicleState, out, health) -> None:
+        tm = self.telemetry
+        if tm is None:
+            return
+        if tm.should_publish("state", t):
+            tm.publish("state", t, schema.state_payload(state, self._truth(), self.estimator.name))
+        if tm.should_publish("reference", t):
+            tm.publish("reference", t, schema.reference_payload(out.reference, out.mode))
+        co = self._last_out
+        if co is not None:
+            if tm.should_publish("control", t):
+                tm.publish("control", t, schema.control_payload(co, self.controller_name))
+            if tm.should_publish("observer", t):
+                tm.publish("observer", t, schema.observer_payload(co, self.controller_name))
+        if self.timing is not None and tm.should_publish("timing", t):
+            tm.publish("timing", t, self.timing.payload())
+        failsafe = None if health.valid else health.reason
+        tm.publish(
+            "status",
+            t,
+            schema.status_payload(
+                self.flight.armed, self.flight.mode, failsafe, health.valid, self.lockstep
+            ),
+        )
+
+    def _truth(self) -> VehicleState | None:
+        return None if self.truth is None or not self._truth_seen else self.truth.state()
+
+    def close(self) -> None:
+        if self.telemetry is not None:
+            self.telemetry.close()
+        for lk in (self.plant, *(g.link for g in self.gcs)):
+            lk.close()
 
     def _maybe_autostart(self, est_ok: bool) -> None:
         name = self.params.flight.autostart_trajectory

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.telemetry import TelemetryConfig
 from quadsil.tomlconfig import from_dict, load, spec
 
 
@@ -50,10 +51,9 @@ class FlightParams:
 @dataclass(frozen=True)
 class EstimatorChoice:
     name: str = field(default="ekf", metadata=spec(choices=("ekf", "mocap", "truth")))
-    params: str = field(default="", metadata=spec(doc="estimator TOML file; empty = defaults"))
-    origin_lat_deg: float | None = None
-    origin_lon_deg: float | None = None
-    origin_alt_m: float | None = None
+    params: str = field(
+        default="", metadata=spec(doc="estimator TOML file (noise, origin...); empty = defaults")
+    )
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,7 @@ class AutopilotParams:
     estimator: EstimatorChoice = field(default_factory=EstimatorChoice)
     controller: ControllerChoice = field(default_factory=ControllerChoice)
     streams: StreamParams = field(default_factory=StreamParams)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
 
 
 def load_params(path: str | Path | None) -> AutopilotParams:

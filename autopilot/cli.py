@@ -1,0 +1,131 @@
+"""`autopilot`: the flight process (plant over HIL, ground stations over MAVLink, zenoh)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from quadsil import wire
+from quadsil.tomlconfig import ConfigError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="autopilot",
+        description="quadsil autopilot: estimation + the paper's finite-time controller, "
+        "flying a HIL plant, speaking MAVLink like PX4, publishing telemetry on zenoh.",
+    )
+    p.add_argument("--plant", default=wire.DEFAULT_PLANT_CONNECT, help="plant link (HIL)")
+    p.add_argument("--gcs", default=wire.DEFAULT_GCS, help="ground-station link")
+    p.add_argument("--api", default=wire.DEFAULT_API, help="API link (MAVSDK); 'none' to disable")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1..254)")
+    p.add_argument("--params", type=Path, help="parameter TOML (loop, flight, estimator...)")
+    p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
+    p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
+    p.add_argument("--controller", choices=("ft", "pid", "smc"), help="overrides the params")
+    p.add_argument("--estimator", choices=("ekf", "mocap", "truth"), help="overrides the params")
+    p.add_argument("--zenoh-config", help="zenoh JSON5 config file")
+    p.add_argument("--zenoh-listen", action="append", help="zenoh endpoint to listen on")
+    p.add_argument("--zenoh-connect", action="append", help="zenoh endpoint to connect to")
+    p.add_argument("--no-zenoh", action="store_true", help="no telemetry session")
+    p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if not 1 <= args.sysid <= 254:
+        print("autopilot: --sysid must be in 1..254", file=sys.stderr)
+        return 2
+    try:
+        ap, telemetry = build(args)
+    except ConfigError as e:
+        print(f"autopilot: {e}", file=sys.stderr)
+        return 2
+    except (OSError, RuntimeError, ValueError) as e:
+        print(f"autopilot: cannot start: {e}", file=sys.stderr)
+        return 1
+
+    def _stop(signum: int, _frame: object) -> None:
+        ap.stop()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    mode = "real time" if args.realtime else "lockstep"
+    print(
+        f"autopilot: sysid {args.sysid}, plant {args.plant}, gcs {args.gcs}, api {args.api}, "
+        f"{mode}, {ap.params.loop.rate_hz:g} Hz, controller {ap.controller_name}, "
+        f"estimator {ap.estimator.name}, zenoh {'off' if telemetry is None else 'on'}",
+        flush=True,
+    )
+    try:
+        ap.run(args.duration)
+    finally:
+        ap.close()
+        print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
+    return 0
+
+
+def build(args: argparse.Namespace):
+    from autopilot.control.registry import make_controller
+    from autopilot.core import Autopilot
+    from autopilot.estimation import make_estimator
+    from autopilot.flight.logic import FlightLogic
+    from autopilot.mavlink.gcs import GcsEndpoint
+    from autopilot.mavlink.link import Link
+    from autopilot.params import load_params
+    from autopilot.telemetry import NullTelemetry, Telemetry, with_flags
+    from autopilot.timing import LoopTiming
+    from autopilot.trajectory import make_trajectory
+
+    params = load_params(args.params)
+    base = args.params.parent if args.params else Path.cwd()
+    if args.rate is not None:
+        params = replace(params, loop=replace(params.loop, rate_hz=args.rate))
+    ctrl_name = args.controller or params.controller.name
+    est_name = args.estimator or params.estimator.name
+    controller = make_controller(ctrl_name, _rel(base, params.controller.params))
+    estimator = make_estimator(est_name, _rel(base, params.estimator.params))
+    hover = float(getattr(controller, "hover_thrust_n", 0.8 * 9.81))
+    flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
+    plant = Link(args.plant, args.sysid, 1, "plant")
+    s = params.streams
+    gcs = [
+        GcsEndpoint(
+            Link(url, args.sysid, 1, name), s.heartbeat_hz, s.local_position_hz, s.attitude_hz
+        )
+        for name, url in (("gcs", args.gcs), ("api", args.api))
+        if url and url.lower() != "none"
+    ]
+    tcfg = with_flags(params.telemetry, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
+    telemetry = None if args.no_zenoh or not tcfg.enabled else Telemetry(args.sysid, tcfg)
+    ap = Autopilot(
+        params=params,
+        estimator=estimator,
+        controller=controller,
+        flight=flight,
+        plant=plant,
+        gcs=gcs,
+        lockstep=not args.realtime,
+        telemetry=telemetry or NullTelemetry(args.sysid),
+        timing=LoopTiming(params.loop.rate_hz),
+        controller_name=ctrl_name,
+    )
+    return ap, telemetry
+
+
+def _rel(base: Path, p: str) -> Path | None:
+    if not p:
+        return None
+    q = Path(p)
+    return q if q.is_absolute() else base / q
+
+
+if __name__ == "__main__":
+    sys.exit(main())
