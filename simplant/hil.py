@@ -157,7 +157,7 @@ class Encoder:
         ax, ay, az = imu.accel_frd_mps2
         gx, gy, gz = imu.gyro_frd_radps
         mx, my, mz = imu.mag_frd_gauss
-        flags = int(imu.fields_updated) & 0x7FFFFFFF
+        flags = int(imu.fields_updated) & 0xFFFFFFFF  # the plant may set the reset bit too
         if reset:
             flags |= wire.HIL_SENSOR_RESET
         return self._pack(
@@ -561,6 +561,7 @@ class HilConfig:
             raise ValueError(f"duration must be >= 0 s, got {self.duration_s}")
 
 
+LOG_FLUSH_S = 0.5  # the CSV log reaches the disk at least this often (wall seconds)
 LOG_COLUMNS = (
     "t_s",
     "x_m",
@@ -627,6 +628,7 @@ class HilServer:
         self._reset_pending = True
         self._log = None
         self._log_flushed = 0.0
+        self._log_dirty = False
         self.k = 0  # index of the next exchange step
         self.state = _plant_state(plant)
         self.last_actuators: Actuators | None = None
@@ -712,6 +714,13 @@ class HilServer:
     def _wait(self, timeout_s: float) -> bool:
         """Block until a datagram or a wake-up, at most timeout_s. True if readable."""
         tr = self.transport
+        if self._log_dirty:  # wake up in time to flush: the CSV is on disk within ~0.5 s
+            now = self.clock()
+            if now - self._log_flushed >= LOG_FLUSH_S:
+                self._log.flush()
+                self._log_flushed, self._log_dirty = now, False
+            else:
+                timeout_s = min(timeout_s, self._log_flushed + LOG_FLUSH_S - now)
         if tr.fd is None:  # a transport without a pollable fd: poll it
             time.sleep(min(timeout_s, 0.001))
             return True
@@ -798,10 +807,7 @@ class HilServer:
             *applied,
         )
         self._log.write(",".join(f"{v:.9g}" for v in row) + f",{int(armed)}\n")
-        now = self.clock()
-        if now - self._log_flushed >= 0.5:
-            self._log.flush()
-            self._log_flushed = now
+        self._log_dirty = True
 
     # --- lockstep ----------------------------------------------------------------------
     def _run_lockstep(self) -> None:
