@@ -158,18 +158,53 @@ def rk4_step(
         d0t, d0r = dist(t_s)
         dmt, dmr = dist(t_s + 0.5 * h_s)
         d1t, d1r = dist(t_s + h_s)
+    # Written out per component: list comprehensions over zip() cost ~3 us more per step.
     hh = 0.5 * h_s
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = s
     k1 = f(s, u, p, d0t, d0r)
-    k2 = f(tuple([a + hh * b for a, b in zip(s, k1, strict=True)]), u, p, dmt, dmr)
-    k3 = f(tuple([a + hh * b for a, b in zip(s, k2, strict=True)]), u, p, dmt, dmr)
-    k4 = f(tuple([a + h_s * b for a, b in zip(s, k3, strict=True)]), u, p, d1t, d1r)
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = k1
+    k2 = f(
+        (
+            s0 + hh * a0, s1 + hh * a1, s2 + hh * a2, s3 + hh * a3,
+            s4 + hh * a4, s5 + hh * a5, s6 + hh * a6, s7 + hh * a7,
+            s8 + hh * a8, s9 + hh * a9, s10 + hh * a10, s11 + hh * a11,
+        ),
+        u, p, dmt, dmr,
+    )  # fmt: skip
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = k2
+    k3 = f(
+        (
+            s0 + hh * b0, s1 + hh * b1, s2 + hh * b2, s3 + hh * b3,
+            s4 + hh * b4, s5 + hh * b5, s6 + hh * b6, s7 + hh * b7,
+            s8 + hh * b8, s9 + hh * b9, s10 + hh * b10, s11 + hh * b11,
+        ),
+        u, p, dmt, dmr,
+    )  # fmt: skip
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11 = k3
+    k4 = f(
+        (
+            s0 + h_s * c0, s1 + h_s * c1, s2 + h_s * c2, s3 + h_s * c3,
+            s4 + h_s * c4, s5 + h_s * c5, s6 + h_s * c6, s7 + h_s * c7,
+            s8 + h_s * c8, s9 + h_s * c9, s10 + h_s * c10, s11 + h_s * c11,
+        ),
+        u, p, d1t, d1r,
+    )  # fmt: skip
+    e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11 = k4
     h6 = h_s / 6.0
-    return tuple(
-        [
-            a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
-            for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
-        ]
-    )  # type: ignore[return-value]
+    return (
+        s0 + h6 * (a0 + 2.0 * (b0 + c0) + e0),
+        s1 + h6 * (a1 + 2.0 * (b1 + c1) + e1),
+        s2 + h6 * (a2 + 2.0 * (b2 + c2) + e2),
+        s3 + h6 * (a3 + 2.0 * (b3 + c3) + e3),
+        s4 + h6 * (a4 + 2.0 * (b4 + c4) + e4),
+        s5 + h6 * (a5 + 2.0 * (b5 + c5) + e5),
+        s6 + h6 * (a6 + 2.0 * (b6 + c6) + e6),
+        s7 + h6 * (a7 + 2.0 * (b7 + c7) + e7),
+        s8 + h6 * (a8 + 2.0 * (b8 + c8) + e8),
+        s9 + h6 * (a9 + 2.0 * (b9 + c9) + e9),
+        s10 + h6 * (a10 + 2.0 * (b10 + c10) + e10),
+        s11 + h6 * (a11 + 2.0 * (b11 + c11) + e11),
+    )
 
 
 def saturate(u: Inputs, thrust_max_n: float, moment_max: float) -> Inputs:

@@ -1,0 +1,1 @@
+"""Benchmarks: they print figures (cost per operation, rates); they are not unit tests."""
