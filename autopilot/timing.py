@@ -12,9 +12,10 @@ The plant's `round_trip_us` uses the same `TimingStat`.
 Binning is HDR-like: 1 us wide bins below 128 us, then 64 log-spaced bins per octave up to
 2^27 us (134 s), so a percentile read from the bins is within 1/128 (0.8 %) of the truth, or
 0.5 us below 128 us. Values beyond the range land in the last bin (the exact max is kept
-separately). A sample costs a frexp, a few integer ops and two list increments (~1 us per
-sample in CPython); a percentile read costs one `itertools.accumulate` over the bins (C speed,
-~15 us for the 1408 bins) plus a bisect per percentile.
+separately). A sample costs a frexp, a few integer ops and four list increments (~0.7 us
+in CPython on this machine); bins come in groups of 64 with running group totals, so a
+read of five percentiles walks 22 group totals and accumulates only the groups the ranks
+fall in (~14 us per figure, ~50 us for `LoopTiming.payload()` of all four).
 
 Each stat keeps two histograms: the whole run (for the report) and a rolling window of the
 last `window` samples (for live telemetry), the latter via a ring buffer of bin indices, so
@@ -33,6 +34,8 @@ SUB_BINS = 64  # log bins per octave above that
 _LIN_EXP = 8  # frexp exponent of values in [128, 256): 128 = 0.5 * 2**8
 MAX_EXP = 28  # last octave: [2**26, 2**27) us, frexp exponent 27; beyond -> last bin
 N_BINS = LINEAR_US + (MAX_EXP - _LIN_EXP) * SUB_BINS
+GROUP = 64  # bins per group total (N_BINS is a multiple): percentile reads skip empty groups
+N_GROUPS = N_BINS // GROUP
 
 FIGURES = ("period_error_us", "sensor_to_actuator_us", "controller_us", "estimator_us")
 DEFAULT_PERCENTILES = (50.0, 90.0, 99.0, 99.9)
@@ -64,29 +67,62 @@ def _bin_value(index: int) -> float:
     return 0.5 * (lo + hi)
 
 
+def group_counts(counts: Sequence[int]) -> list[int]:
+    """Per-group totals (GROUP bins each) of a histogram."""
+    return [sum(counts[g : g + GROUP]) for g in range(0, len(counts), GROUP)]
+
+
 def percentiles_from_counts(
-    counts: Sequence[int], qs: Iterable[float], lo: float = -math.inf, hi: float = math.inf
+    counts: Sequence[int],
+    qs: Iterable[float],
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    groups: Sequence[int] | None = None,
 ) -> list[float]:
     """Percentiles (0..100) of the samples counted in `counts`, as bin midpoints clamped to
-    [lo, hi] (the exact min/max when known). NaN for an empty histogram. Nearest-rank:
-    the q-th percentile is the smallest value with at least q % of the samples at or below."""
-    cum = list(accumulate(counts))
-    total = cum[-1] if cum else 0
+    [lo, hi] (the exact min/max when known); NaN for an empty histogram. Nearest rank: the
+    q-th percentile is the bin of the ceil(q/100 * n)-th smallest sample.
+
+    `groups` (totals per GROUP bins, see `group_counts`) makes it cheap: a walk over the 22
+    group totals, then a scan of only the groups the ranks fall in."""
+    qs = list(qs)
+    g = group_counts(counts) if groups is None else groups
+    total = sum(g)
     if total == 0:
-        return [math.nan for _ in qs]
-    out = []
-    for q in qs:
-        rank = max(1, math.ceil(total * q / 100.0 - 1e-9))
-        idx = bisect_left(cum, min(rank, total))
-        v = _bin_value(idx)
-        out.append(min(max(v, lo), hi))
+        return [math.nan] * len(qs)
+    out = [math.nan] * len(qs)
+    gi, below = 0, 0  # current group, samples in the groups before it
+    fine: list[int] | None = None  # cumulative counts inside group gi
+    for k in sorted(range(len(qs)), key=qs.__getitem__):
+        rank = min(total, max(1, math.ceil(total * qs[k] / 100.0 - 1e-9)))
+        while below + g[gi] < rank:
+            below += g[gi]
+            gi += 1
+            fine = None
+        if fine is None:
+            base = gi * GROUP
+            fine = list(accumulate(counts[base : base + GROUP], initial=below))[1:]
+        idx = gi * GROUP + bisect_left(fine, rank)
+        out[k] = min(max(_bin_value(idx), lo), hi)
     return out
 
 
 class TimingStat:
     """One figure: run histogram + rolling window histogram, exact count/min/max/sum."""
 
-    __slots__ = ("_pos", "_ring", "count", "counts", "max", "min", "roll_counts", "sum", "window")
+    __slots__ = (
+        "_pos",
+        "_ring",
+        "count",
+        "counts",
+        "groups",
+        "max",
+        "min",
+        "roll_counts",
+        "roll_groups",
+        "sum",
+        "window",
+    )
 
     def __init__(self, window: int = 1000) -> None:
         if window < 1:
@@ -94,6 +130,8 @@ class TimingStat:
         self.window = window
         self.counts = [0] * N_BINS  # whole run
         self.roll_counts = [0] * N_BINS  # last `window` samples
+        self.groups = [0] * N_GROUPS  # totals per GROUP bins of the two above
+        self.roll_groups = [0] * N_GROUPS
         self._ring: list[int] = []
         self._pos = 0
         self.count = 0
@@ -104,15 +142,20 @@ class TimingStat:
     def add(self, value_us: float) -> None:
         """Record one sample (microseconds). O(1)."""
         i = bin_index(value_us)
+        gi = i // GROUP
         self.counts[i] += 1
-        rc = self.roll_counts
+        self.groups[gi] += 1
+        rc, rg = self.roll_counts, self.roll_groups
         rc[i] += 1
+        rg[gi] += 1
         ring = self._ring
         if len(ring) < self.window:
             ring.append(i)
         else:
             p = self._pos
-            rc[ring[p]] -= 1
+            old = ring[p]
+            rc[old] -= 1
+            rg[old // GROUP] -= 1
             ring[p] = i
             self._pos = p + 1 if p + 1 < self.window else 0
         self.count += 1
@@ -132,8 +175,8 @@ class TimingStat:
     ) -> list[float]:
         """Percentiles of the run (default) or of the rolling window, in microseconds."""
         if rolling:
-            return percentiles_from_counts(self.roll_counts, qs)
-        return percentiles_from_counts(self.counts, qs, self.min, self.max)
+            return percentiles_from_counts(self.roll_counts, qs, groups=self.roll_groups)
+        return percentiles_from_counts(self.counts, qs, self.min, self.max, self.groups)
 
     def rolling_summary(self) -> dict[str, float | int]:
         """{n, p50, p90, p99, p999, max} over the rolling window (max = its top bin)."""
