@@ -110,7 +110,7 @@ class InitialState:
 class GroundParams:
     """Optional ground plane z = height_m: the vehicle rests on it and cannot sink through it."""
 
-    enabled: bool = False
+    enabled: bool = field(default=False, metadata=spec(doc="ground plane on"))
     height_m: float = field(default=0.0, metadata=spec(unit="m", doc="ground plane z, ENU"))
 
 
@@ -118,7 +118,7 @@ class GroundParams:
 class UncertaintyParams:
     """The paper's unmodelled dynamics: Delta(xi) = k_d xi / m, Delta(eta) = k_eta eta / J."""
 
-    enabled: bool = True
+    enabled: bool = field(default=True, metadata=spec(doc="Delta(xi), Delta(eta) on"))
     k_d: Vec3 = field(default=(0.01, 0.01, 0.01), metadata=spec(unit="N/m", doc="k_dx,y,z"))
     k_eta: Vec3 = field(
         default=(0.012, 0.012, 0.012), metadata=spec(unit="N m/rad", doc="k_phi,theta,psi")
@@ -136,13 +136,23 @@ class DisturbanceParams:
     model = "off":      zero
     """
 
-    model: DisturbanceModel = "paper"
-    force_amplitude_mps2: Vec3 = field(default=(1.0, 1.0, 1.0), metadata=spec(unit="m/s^2"))
-    torque_amplitude_radps2: Vec3 = field(default=(4.0, 4.0, 4.0), metadata=spec(unit="rad/s^2"))
+    model: DisturbanceModel = field(
+        default="paper", metadata=spec(doc="paper, constant, off or gust (see docs/model.md)")
+    )
+    force_amplitude_mps2: Vec3 = field(
+        default=(1.0, 1.0, 1.0), metadata=spec(unit="m/s^2", doc="paper: A_t")
+    )
+    torque_amplitude_radps2: Vec3 = field(
+        default=(4.0, 4.0, 4.0), metadata=spec(unit="rad/s^2", doc="paper: A_tau")
+    )
     omega_radps: float = field(default=1.0, metadata=_nonneg("rad/s", "paper: sin(w t)"))
-    phase_rad: float = field(default=0.0, metadata=spec(unit="rad"))
-    force_constant_mps2: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=spec(unit="m/s^2"))
-    torque_constant_radps2: Vec3 = field(default=(0.0, 0.0, 0.0), metadata=spec(unit="rad/s^2"))
+    phase_rad: float = field(default=0.0, metadata=spec(unit="rad", doc="paper: phase"))
+    force_constant_mps2: Vec3 = field(
+        default=(0.0, 0.0, 0.0), metadata=spec(unit="m/s^2", doc="constant, gust: mean D_t")
+    )
+    torque_constant_radps2: Vec3 = field(
+        default=(0.0, 0.0, 0.0), metadata=spec(unit="rad/s^2", doc="constant, gust: mean D_tau")
+    )
     gust_force_rms_mps2: Vec3 = field(
         default=(0.5, 0.5, 0.2), metadata=_nonneg("m/s^2", "gust: RMS of D_t per axis")
     )
@@ -252,3 +262,42 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
 
 def _load(cls, p: Path):
     return load(cls, p)
+
+
+# --------------------------------------------------------------------------------------------
+# documentation: the parameter tables of docs/model.md are generated here (a test compares)
+# --------------------------------------------------------------------------------------------
+def parameter_table(cls: type, prefix: str = "") -> list[str]:
+    """Markdown rows 'key | default | unit | meaning' for a parameter dataclass, nested
+    tables flattened as 'table.key'."""
+    import dataclasses
+
+    rows: list[str] = []
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}{f.name}"
+        default = (
+            f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
+        )
+        if dataclasses.is_dataclass(default):
+            rows += parameter_table(type(default), f"{key}.")
+            continue
+        meta = f.metadata or {}
+        shown = list(default) if isinstance(default, tuple) else default
+        text = repr(shown).replace("'", '"') if not isinstance(shown, bool) else str(shown).lower()
+        doc = str(meta.get("doc", "")).replace("|", "\\|")
+        rows.append(f"| `{key}` | `{text}` | {meta.get('unit', '')} | {doc} |")
+    return rows
+
+
+def markdown_tables() -> str:
+    """The vehicle and scenario parameter tables exactly as docs/model.md shows them."""
+    head = ["| key | default | unit | meaning |", "|---|---|---|---|"]
+    out = ["### Vehicle file (`simplant/vehicles/default.toml`)", "", *head]
+    out += parameter_table(VehicleParams)
+    out += ["", "### Scenario file (`scenarios/paper.toml`)", "", *head]
+    out += parameter_table(Scenario)
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    print(markdown_tables(), end="")

@@ -122,3 +122,11 @@ def test_plant_rejects_bad_physics_rate():
         Plant(physics_rate_hz=0.0)
     with pytest.raises(ValueError):
         Plant(physics_rate_hz=float("nan"))
+
+
+def test_docs_parameter_tables_match_the_code():
+    text = (ROOT / "docs" / "model.md").read_text()
+    begin, end = "<!-- params:begin -->\n", "<!-- params:end -->"
+    assert begin in text and end in text
+    shown = text.split(begin, 1)[1].split(end, 1)[0]
+    assert shown == config.markdown_tables(), "regenerate with: python -m simplant.config"
