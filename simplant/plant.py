@@ -125,6 +125,7 @@ class Plant:
         if self._on_ground:
             self._s = self._pinned(self._s)
         self._state = self._make_state(ZERO4, ZERO4)
+        self.sensors.prime(self._state)
 
     # -- stepping --------------------------------------------------------------------------
     @property

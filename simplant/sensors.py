@@ -106,6 +106,12 @@ class SensorModel:
         self._baro = (0.0, 0.0, 0.0, 0.0)  # abs hPa, alt m, temperature C
         self._history: deque[tuple[int, Vec3, Vec3]] = deque()
 
+    def prime(self, truth) -> None:
+        """Remember the initial true state, so delayed GPS fixes before t = delay describe it."""
+        self._history.append(
+            (round(truth.t_s * 1e6), tuple(truth.position_m), tuple(truth.velocity_mps))
+        )
+
     # -- helpers ---------------------------------------------------------------------------
     def _noisy3(self, v: Vec3, sigma: float, bias: Vec3) -> Vec3:
         if not self._noise_on:

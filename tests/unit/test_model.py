@@ -49,6 +49,8 @@ def test_hover_equilibrium_holds_position(psi_deg):
     assert st.position_m == pytest.approx((2.0, 1.0, 0.0), abs=1e-9)
     assert st.velocity_mps == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     assert st.euler_rad == pytest.approx((0.0, 0.0, math.radians(psi_deg)), abs=1e-12)
+    # ideal: the scenario's uncertainty and disturbance are gone
+    assert st.d_t_mps2 == st.d_tau_radps2 == st.delta_xi_mps2 == st.delta_eta_radps2 == (0, 0, 0)
 
 
 @pytest.mark.parametrize("kinematics", ["paper", "rigid_body"])
@@ -109,6 +111,8 @@ def test_paper_terms_enter_the_derivative_exactly_as_written():
     assert sd[9:] == pytest.approx(tuple(omega_dot), rel=1e-12)
     assert sd[6:9] == pytest.approx(om)  # eta_dot = Omega, literally
     assert st.lumped_force_mps2 == pytest.approx(tuple(np.add(st.d_t_mps2, st.delta_xi_mps2)))
+    with pytest.raises(TypeError):
+        p.set_state(attitude=(0, 0, 0))
 
 
 def test_paper_disturbance_integrates_to_its_closed_form():

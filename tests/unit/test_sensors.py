@@ -157,9 +157,10 @@ def test_gps_position_velocity_and_delay():
         assert g.vel_ned_mps == pytest.approx((-0.5, 1.0, 0.0), abs=1e-9)
         assert g.time_usec == round(t * 1e6)
         assert (g.fix_type, g.satellites_visible) == (3, 10)
-    # early fixes cannot look before the first sample (t = 4 ms here): they hold it
+    # early fixes cannot look before t = 0: they describe the initial state
     n, e, _ = home.geodetic_to_ned(fixes[0][1].lat_deg, fixes[0][1].lon_deg, 0.0)
-    assert (e, n) == pytest.approx((2.004, 0.998), abs=1e-6)
+    assert fixes[0][0] < delay
+    assert (e, n) == pytest.approx((2.0, 1.0), abs=1e-6)
 
 
 def test_gps_at_home_is_home():
