@@ -119,18 +119,13 @@ class PIDAxes:
 
 
 def _pid_pos() -> PIDAxes:
-    return PIDAxes(
-        kp=(16.0, 16.0, 16.0), ki=(8.0, 8.0, 8.0), kd=(8.0, 8.0, 8.0), i_max=(2.0, 2.0, 2.0)
-    )
+    # tuned (experiments/tune_baselines.py): triple closed-loop pole at -5 rad/s
+    return PIDAxes(kp=(75.0,) * 3, ki=(125.0,) * 3, kd=(15.0,) * 3, i_max=(2.0,) * 3)
 
 
 def _pid_att() -> PIDAxes:
-    return PIDAxes(
-        kp=(400.0, 400.0, 400.0),
-        ki=(200.0, 200.0, 200.0),
-        kd=(40.0, 40.0, 40.0),
-        i_max=(20.0, 20.0, 20.0),
-    )
+    # tuned: triple pole at -15 rad/s
+    return PIDAxes(kp=(675.0,) * 3, ki=(3375.0,) * 3, kd=(45.0,) * 3, i_max=(20.0,) * 3)
 
 
 @dataclass(frozen=True)
@@ -138,15 +133,14 @@ class PIDGains:
     """Cascaded PID: position PID -> specific thrust vector; Euler-angle PID -> angular accel.
 
     Outputs are accelerations (m/s^2, rad/s^2), turned into u1..u4 with the nominal model.
-    Anti-windup: conditional integration (the integrator freezes while the output it feeds is
-    saturated in the direction the error pushes) plus a clamp of the integral term.
+    Anti-windup: conditional integration (an axis' integrator holds while the actuator it feeds
+    was saturated at the previous period) plus a clamp |I| <= i_max of the integral term.
     """
 
     position: PIDAxes = field(default_factory=_pid_pos)
     attitude: PIDAxes = field(default_factory=_pid_att)
-    accel_feedforward: bool = (
-        True  # add the reference acceleration (as the paper's alpha1_dot does)
-    )
+    # add the reference acceleration (as the paper's alpha1_dot does)
+    accel_feedforward: bool = True
     command_filter: CommandFilterParams = field(default_factory=CommandFilterParams)
 
 
@@ -159,15 +153,13 @@ class SMCAxes:
 
 
 def _smc_pos() -> SMCAxes:
-    return SMCAxes(
-        lam=(3.0, 3.0, 3.0), k_lin=(3.0, 3.0, 3.0), k_sw=(1.5, 1.5, 1.5), phi=(0.05, 0.05, 0.05)
-    )
+    # tuned (experiments/tune_baselines.py)
+    return SMCAxes(lam=(4.0,) * 3, k_lin=(2.0,) * 3, k_sw=(1.5,) * 3, phi=(0.02,) * 3)
 
 
 def _smc_att() -> SMCAxes:
-    return SMCAxes(
-        lam=(20.0, 20.0, 20.0), k_lin=(20.0, 20.0, 20.0), k_sw=(5.0, 5.0, 5.0), phi=(0.2, 0.2, 0.2)
-    )
+    # tuned
+    return SMCAxes(lam=(30.0,) * 3, k_lin=(40.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
 
 
 @dataclass(frozen=True)

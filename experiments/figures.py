@@ -1,0 +1,179 @@
+"""PNG figures like the paper's, from RunResults (matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from experiments.closed_loop import RunResult
+
+COLORS = {"ft": "tab:blue", "pid": "tab:orange", "smc": "tab:green"}
+LABELS = {"ft": "finite-time (paper)", "pid": "PID (tuned)", "smc": "SMC (tuned)"}
+
+
+def _c(name: str) -> str:
+    return COLORS.get(name, "tab:gray")
+
+
+def _l(name: str) -> str:
+    return LABELS.get(name, name)
+
+
+def _save(fig, out: Path, name: str) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    p = out / name
+    fig.tight_layout()
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
+def tracking(runs: Mapping[str, RunResult], out: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    first = next(iter(runs.values()))
+    for i, ax in enumerate(axs):
+        ax.plot(first.t_s, first.ref_position_m[:, i], "k--", lw=1.2, label="reference")
+        for name, r in runs.items():
+            ax.plot(r.t_s, r.position_m[:, i], color=_c(name), lw=1.0, label=_l(name))
+        ax.set_ylabel(f"{'xyz'[i]} [m] (ENU)")
+        ax.grid(alpha=0.3)
+    axs[0].legend(loc="upper right", fontsize=8)
+    axs[0].set_title("Position tracking, paper scenario")
+    axs[-1].set_xlabel("t [s]")
+    return _save(fig, out, "tracking.png")
+
+
+def attitude(runs: Mapping[str, RunResult], out: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    names = ("phi", "theta", "psi")
+    for i, ax in enumerate(axs):
+        for name, r in runs.items():
+            ax.plot(r.t_s, np.degrees(r.euler_rad[:, i]), color=_c(name), lw=1.0, label=_l(name))
+        if "ft" in runs:
+            r = runs["ft"]
+            key = ("phi_d", "theta_d", "psi_d")[i]
+            if key in r.internals:
+                ax.plot(r.t_s, np.degrees(r.internals[key]), "k:", lw=1.0, label="ft desired")
+        ax.set_ylabel(f"{names[i]} [deg]")
+        ax.grid(alpha=0.3)
+    axs[0].legend(loc="upper right", fontsize=8)
+    axs[0].set_title("Attitude (Euler ZYX, ENU/FLU)")
+    axs[-1].set_xlabel("t [s]")
+    return _save(fig, out, "attitude.png")
+
+
+def error_norm(runs: Mapping[str, RunResult], out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for name, r in runs.items():
+        ax.semilogy(
+            r.t_s, np.maximum(r.position_error_m, 1e-6), color=_c(name), lw=1.0, label=_l(name)
+        )
+    ax.axhline(0.1, color="k", ls=":", lw=0.8, label="settling band 0.1 m")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("||xi - xi_d|| [m]")
+    ax.set_title("Position tracking-error norm (log scale)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return _save(fig, out, "error_norm.png")
+
+
+def inputs(
+    r: RunResult, out: Path, name: str, thrust_max_n: float = 9.0, moment_max: float = 8.0
+) -> Path:
+    fig, axs = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    labels = ("u1 thrust [N]", "u2", "u3", "u4")
+    for i, ax in enumerate(axs):
+        ax.plot(r.t_s, r.u_commanded[:, i], color="tab:red", lw=0.8, alpha=0.7, label="commanded")
+        ax.plot(r.t_s, r.u_applied[:, i], color=_c(name), lw=1.2, label="applied")
+        if i == 0:
+            ax.axhline(thrust_max_n, color="k", ls="--", lw=0.8, label=f"limit {thrust_max_n:g} N")
+            ax.axhline(0.0, color="k", ls="--", lw=0.8)
+            ax.set_ylim(-1.0, 1.6 * thrust_max_n)
+        else:
+            ax.axhline(moment_max, color="k", ls="--", lw=0.8, label=f"limit +/-{moment_max:g}")
+            ax.axhline(-moment_max, color="k", ls="--", lw=0.8)
+            ax.set_ylim(-1.5 * moment_max, 1.5 * moment_max)
+        ax.set_ylabel(labels[i])
+        ax.grid(alpha=0.3)
+    axs[0].legend(loc="upper right", fontsize=8)
+    axs[0].set_title(
+        f"Control inputs, {_l(name)} (commanded beyond the axes is clipped in the plot)"
+    )
+    axs[-1].set_xlabel("t [s]")
+    return _save(fig, out, f"inputs_{name}.png")
+
+
+def observer(r: RunResult, out: Path) -> Path | None:
+    it = r.internals
+    if "D_t_hat" not in it:
+        return None
+    nn1 = it.get("nn1", np.zeros_like(it["D_t_hat"]))
+    nn2 = it.get("nn2", np.zeros_like(it["D_tau_hat"]))
+    fig, axs = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    for i in range(3):
+        ax = axs[i, 0]
+        ax.plot(
+            r.t_s, r.lumped_t_mps2[:, i] - nn1[:, i], "k", lw=1.2, label="true D_t + Delta(xi) - NN"
+        )
+        ax.plot(r.t_s, it["D_t_hat"][:, i], color="tab:blue", lw=1.0, ls="--", label="D_t_hat")
+        ax.set_ylabel(f"{'xyz'[i]} [m/s^2]")
+        ax.grid(alpha=0.3)
+        ax = axs[i, 1]
+        ax.plot(
+            r.t_s,
+            r.lumped_tau_radps2[:, i] - nn2[:, i],
+            "k",
+            lw=1.2,
+            label="true D_tau + Delta(eta) - NN",
+        )
+        ax.plot(
+            r.t_s, it["D_tau_hat"][:, i], color="tab:purple", lw=1.0, ls="--", label="D_tau_hat"
+        )
+        ax.set_ylabel(f"{('phi', 'theta', 'psi')[i]} [rad/s^2]")
+        ax.grid(alpha=0.3)
+    axs[0, 0].set_title("Position observer vs the LUMPED disturbance")
+    axs[0, 1].set_title("Attitude observer vs the LUMPED disturbance")
+    axs[0, 0].legend(fontsize=7, loc="upper right")
+    axs[0, 1].legend(fontsize=7, loc="upper right")
+    axs[-1, 0].set_xlabel("t [s]")
+    axs[-1, 1].set_xlabel("t [s]")
+    return _save(fig, out, "observer.png")
+
+
+def internals_ft(r: RunResult, out: Path) -> Path | None:
+    it = r.internals
+    if "lambda1" not in it:
+        return None
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for k in ("lambda1", "lambda2", "lambda3", "lambda4"):
+        axs[0].plot(r.t_s, np.linalg.norm(it[k], axis=1), lw=1.0, label=f"||{k}||")
+    axs[0].set_yscale("symlog", linthresh=1e-4)
+    axs[0].set_ylabel("auxiliary states")
+    axs[0].legend(fontsize=8)
+    axs[0].grid(alpha=0.3)
+    axs[1].plot(r.t_s, it["W1_norm"], lw=1.0, label="||W1|| (position)")
+    axs[1].plot(r.t_s, it["W2_norm"], lw=1.0, label="||W2|| (attitude)")
+    axs[1].set_ylabel("RBF weight norms")
+    axs[1].legend(fontsize=8)
+    axs[1].grid(alpha=0.3)
+    axs[0].set_title("Finite-time controller internals")
+    axs[-1].set_xlabel("t [s]")
+    return _save(fig, out, "internals_ft.png")
+
+
+def all_figures(runs: Mapping[str, RunResult], out: str | Path) -> list[Path]:
+    out = Path(out)
+    paths = [tracking(runs, out), attitude(runs, out), error_norm(runs, out)]
+    for name, r in runs.items():
+        paths.append(inputs(r, out, name))
+    if "ft" in runs:
+        for f in (observer(runs["ft"], out), internals_ft(runs["ft"], out)):
+            if f is not None:
+                paths.append(f)
+    return paths
