@@ -24,6 +24,7 @@ import math
 import os
 import select
 import socket
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -845,6 +846,10 @@ class HilServer:
 
     # --- real time ---------------------------------------------------------------------
     def _run_realtime(self) -> None:
+        """Period k: send step k at its deadline t0 + k dt; as soon as the answer for t_k
+        arrives, integrate [t_k, t_k+1) with it and encode step k+1, so only the send waits
+        for the next deadline. Without that answer by the deadline: the latest controls, or
+        zero if they are stale."""
         limit = self._steps_limit()
         c = self.counters
         tr = self.transport
@@ -855,11 +860,12 @@ class HilServer:
         sent_ring: dict[int, float] = {}
         latest: Actuators | None = None
         latest_at = -math.inf
+        _tighten_timer_slack()
+        packets = self._encode(self.k)
         t0 = clock()
         while not self._stop and (limit is None or self.k < limit):
             k = self.k
             t_usec = self.time_usec(k)
-            packets = self._encode(k)
             sent_at = self._send(packets)
             lag = sent_at - (t0 + k * dt)
             c.step_lag.add(lag)
@@ -869,11 +875,12 @@ class HilServer:
             if len(sent_ring) > 64:
                 sent_ring.pop(next(iter(sent_ring)))
             next_deadline = t0 + (k + 1) * dt  # absolute: lateness never accumulates
+            stepped = False
             while not self._stop:
                 remaining = next_deadline - clock()
-                if remaining <= 0.0 or not self._wait(remaining):
-                    if clock() >= next_deadline:
-                        break
+                if remaining <= 0.0:
+                    break
+                if not self._wait(remaining):
                     continue
                 while True:
                     data = tr.recv()
@@ -893,15 +900,36 @@ class HilServer:
                         c.round_trip.add(now - t_sent)
                     c.controls += 1
                     latest, latest_at = a, now
+                    if not stepped and a.time_usec == t_usec:
+                        self.last_actuators = a
+                        self._advance(a.inputs, a.armed)
+                        packets = self._encode(self.k)
+                        stepped = True
             if self._stop:
                 return
-            if latest is not None and clock() - latest_at <= stale_s:
-                u, armed = latest.inputs, latest.armed
-            else:
-                u, armed = ZERO_INPUTS, False  # the autopilot is silent or gone
-                c.zero_input_steps += 1
-            self.last_actuators = latest
-            self._advance(u, armed)
+            if not stepped:
+                if latest is not None and clock() - latest_at <= stale_s:
+                    u, armed = latest.inputs, latest.armed
+                else:
+                    u, armed = ZERO_INPUTS, False  # the autopilot is silent or gone
+                    c.zero_input_steps += 1
+                self.last_actuators = latest
+                self._advance(u, armed)
+                packets = self._encode(self.k)
+
+
+def _tighten_timer_slack() -> None:
+    """Linux wakes sleepers up to 50 us late by default (timer slack); ask for 1 us so the
+    real-time deadlines are met closely. Best effort: elsewhere nothing happens."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK, ns
+    except (OSError, AttributeError):
+        pass
 
 
 # --- adapters to the plant's attribute names (kept in one place) ----------------------------

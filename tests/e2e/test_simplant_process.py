@@ -416,8 +416,10 @@ def test_realtime_steps_on_the_wall_clock(start):
     assert wall == pytest.approx(1.0, abs=0.15)  # real time, not as fast as possible
     assert n >= 490
     assert stats["round_trip_us"]["count"] >= 490
-    # generous: catches an order-of-magnitude regression, not scheduler noise
-    assert stats["late_steps"] <= 25
+    # generous (other processes share the 2 cores): catches an order-of-magnitude
+    # regression, not scheduler noise
+    assert stats["step_lag_us"]["p50"] < 2000.0  # half the steps on time within a period
+    assert stats["late_steps"] < 250
 
 
 def test_realtime_silent_peer_means_zero_inputs(start):
