@@ -85,6 +85,12 @@ class TelemetryConfig:
         default=0.002,
         metadata=spec(min=0.0001, max=0.1, unit="s", doc="worker sleep when the queue is empty"),
     )
+    worker_slice_s: float = field(
+        default=0.0005,
+        metadata=spec(
+            min=0.0, max=0.005, unit="s", doc="longest GIL hold by the worker with a backlog"
+        ),
+    )
     close_timeout_s: float = field(default=2.0, metadata=spec(min=0.01, max=60.0, unit="s"))
 
     def validate(self) -> None:
@@ -288,19 +294,25 @@ class Telemetry:
     # --- the worker: JSON + zenoh put ------------------------------------------------------
     def _run(self) -> None:
         q, lock, idle = self._queue, self._lock, self.config.idle_poll_s
+        slice_s = self.config.worker_slice_s
+        clock = time.perf_counter
         try:
+            t_slice = clock()
             while True:
                 with lock:
                     item = q.popleft() if q else None
                 if item is None:
                     if self._stop:
                         break
-                    time.sleep(idle)
+                    time.sleep(idle)  # releases the GIL for the flight loop
+                    t_slice = clock()
                     continue
                 self._send(*item)
-                # Let the flight loop take the GIL between samples: it waits at most one
-                # sample's serialisation, never a whole batch.
-                time.sleep(0)
+                if clock() - t_slice >= slice_s:
+                    # A backlog: hand the GIL to the flight loop at least this often, so it
+                    # never waits for the interpreter's 5 ms forced switch.
+                    time.sleep(0)
+                    t_slice = clock()
         finally:
             self.worker_cpu_s = time.thread_time()
 
