@@ -467,3 +467,41 @@ def test_sigterm_while_waiting_for_the_peer_exits_cleanly():
         assert stats["steps"] == 0
     finally:
         plant.kill()
+
+
+def test_fuzzed_datagrams_from_another_port_neither_crash_nor_redirect(start):
+    """5,000 random and mutated datagrams from a second socket while the exchange goes on:
+    the process keeps stepping, keeps streaming to the real peer, and counts the junk."""
+    import random
+
+    plant, peer = start("--ideal", scenario=AIR_SCENARIO)
+    rng = random.Random(7)
+    hb = bytes(peer.mav.heartbeat_encode(2, 12, 0, 0, 0).pack(peer.mav))
+    ctrl = bytes(
+        peer.mav.hil_actuator_controls_encode(0, [1.0] + [0.0] * 15, ARMED, LOCKSTEP).pack(peer.mav)
+    )
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 0
+    try:
+        for _ in range(50):
+            msgs = peer.recv_step()
+            for _ in range(100):
+                if rng.random() < 0.5:
+                    data = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 280)))
+                else:
+                    b = bytearray(rng.choice((hb, ctrl)))
+                    for _ in range(rng.randrange(1, 4)):
+                        b[rng.randrange(1, len(b))] = rng.randrange(256)  # keep the start byte
+                    data = bytes(b[: rng.randrange(2, len(b) + 1)])
+                junk.sendto(data, peer.addr)
+                sent += 1
+            peer.answer(msgs[-1].time_usec, HOVER_CONTROL)
+        last = by_type(peer.recv_step())
+    finally:
+        junk.close()
+    assert last["HIL_SENSOR"].time_usec == 50 * 2000  # the real peer still gets every step
+    assert last["ODOMETRY"].z == pytest.approx(-10.0, abs=1e-4)  # no junk thrust applied
+    stats = plant.stop()
+    assert stats["steps"] == 50
+    assert stats["peer_changes"] == 0
+    assert stats["malformed"] >= 0.95 * sent
