@@ -15,6 +15,10 @@ import math
 
 from quadsil.frames import Quat, euler_to_quat, wrap_pi
 
+# the gyro bias learns only while the corrections are small: a large error (alignment, a
+# wrong start) is an attitude error, and integrating it would wind the bias up
+BIAS_LEARN_MAX_ERR_RAD = 0.05
+
 
 def rotmat(q: Quat) -> tuple[float, ...]:
     """Row-major R (9 floats) of a unit quaternion, body -> world."""
@@ -131,7 +135,9 @@ class AttitudeFilter:
         cy = r[1] * ex + r[4] * ey + r[7] * ez
         cz = r[2] * ex + r[5] * ey + r[8] * ez
         bx, by, bz = self.bias
-        if self.ki > 0.0 and g == 1.0:  # no bias learning during the fast alignment
+        et, eh = self.eps_tilt, self.eps_heading
+        small = max(abs(et[0]), abs(et[1]), abs(eh)) < BIAS_LEARN_MAX_ERR_RAD
+        if self.ki > 0.0 and g == 1.0 and small:  # not during the fast alignment either
             # the bias integrates the (unit-gain) error; rates here are kp*eps, so divide out kp
             ki = self.ki * dt / max(self.kp, 1e-9)
             m = self.max_bias

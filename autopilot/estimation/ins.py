@@ -44,6 +44,7 @@ H_VEL = (0.0, 1.0, 0.0, 0.0)
 H_BARO = (1.0, 0.0, 0.0, 1.0)  # baro down-position = p_down + offset
 HISTORY_S = 0.6  # estimates kept for delay compensation: gps_delay_s <= 0.5
 TILT_LP_TAU_S = 2.0  # low-pass of the tilt disagreement reported as attitude_std_rad
+ALIGN_ACCEL_TOL_MPS2 = 2.5  # | |f| - g | allowed at alignment
 
 
 class InsEstimator:
@@ -143,7 +144,9 @@ class InsEstimator:
         if flags & HIL_SENSOR_MAG and not mag_ok:
             self.counters["rejected_nonfinite"] += 1
         if not self.aligned:
-            if mag_ok:
+            fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+            # in free fall (or a bad sample) the accelerometer says nothing about the tilt
+            if mag_ok and abs(fn - G_MPS2) < ALIGN_ACCEL_TOL_MPS2:
                 self.att.reset(align(f, mag, self.decl_rad))
                 self.aligned = True
                 self.align_usec = t

@@ -62,7 +62,7 @@ class EkfParams:
 
     # attitude (complementary filter on SO(3), Mahony-type, GPS-aided tilt)
     att_kp: float = field(default=0.6, metadata=spec(min=0.0, unit="rad/s per rad"))
-    att_ki: float = field(default=0.02, metadata=spec(min=0.0, unit="rad/s^2 per rad"))
+    att_ki: float = field(default=0.09, metadata=spec(min=0.0, unit="rad/s^2 per rad"))
     mag_kp: float = field(default=0.4, metadata=spec(min=0.0, unit="rad/s per rad"))
     align_time_s: float = field(default=2.0, metadata=spec(min=0.0, unit="s"))
     align_gain_factor: float = field(default=8.0, metadata=spec(min=1.0))
