@@ -19,10 +19,20 @@ DEFAULTS_FILE = Path(__file__).with_name("estimator.toml")
 class OriginParams:
     """Local origin: `first_fix` (as PX4: the first valid 3D GPS fix) or `configured`."""
 
-    mode: str = field(default="first_fix", metadata=spec(choices=("first_fix", "configured")))
-    lat_deg: float = field(default=47.397742, metadata=spec(min=-90.0, max=90.0, unit="deg"))
-    lon_deg: float = field(default=8.545594, metadata=spec(min=-180.0, max=180.0, unit="deg"))
-    alt_m: float = field(default=488.0, metadata=spec(min=-500.0, max=9000.0, unit="m AMSL"))
+    mode: str = field(
+        default="first_fix",
+        metadata=spec(doc="local origin", choices=("first_fix", "configured")),
+    )
+    lat_deg: float = field(
+        default=47.397742,
+        metadata=spec(doc="origin latitude (mode configured)", min=-90.0, max=90.0, unit="deg"),
+    )
+    lon_deg: float = field(
+        default=8.545594, metadata=spec(doc="origin longitude", min=-180.0, max=180.0, unit="deg")
+    )
+    alt_m: float = field(
+        default=488.0, metadata=spec(doc="origin altitude", min=-500.0, max=9000.0, unit="m AMSL")
+    )
 
     def configured(self) -> GeoOrigin | None:
         if self.mode != "configured":
@@ -34,25 +44,58 @@ class OriginParams:
 class HealthParams:
     """When an estimate stops being trustworthy (`EstimatorHealth.valid` false)."""
 
-    imu_timeout_s: float = field(default=0.1, metadata=spec(min=0.0, unit="s", exclusive_min=True))
-    gps_timeout_s: float = field(default=1.0, metadata=spec(min=0.0, unit="s", exclusive_min=True))
+    imu_timeout_s: float = field(
+        default=0.1,
+        metadata=spec(
+            doc="no IMU sample for longer (measurement time): invalid",
+            min=0.0,
+            unit="s",
+            exclusive_min=True,
+        ),
+    )
+    gps_timeout_s: float = field(
+        default=1.0,
+        metadata=spec(
+            doc="no GPS fix for longer: invalid (ekf)", min=0.0, unit="s", exclusive_min=True
+        ),
+    )
     odometry_timeout_s: float = field(
-        default=0.2, metadata=spec(min=0.0, unit="s", exclusive_min=True)
+        default=0.2,
+        metadata=spec(
+            doc="no ODOMETRY for longer: invalid (mocap)", min=0.0, unit="s", exclusive_min=True
+        ),
     )
     truth_timeout_s: float = field(
-        default=0.1, metadata=spec(min=0.0, unit="s", exclusive_min=True)
+        default=0.1,
+        metadata=spec(
+            doc="no HIL_STATE_QUATERNION for longer: invalid (truth)",
+            min=0.0,
+            unit="s",
+            exclusive_min=True,
+        ),
     )
     gate_fail_s: float = field(
         default=1.0,
-        metadata=spec(min=0.0, unit="s", exclusive_min=True, doc="innovations beyond the gate"),
+        metadata=spec(
+            min=0.0,
+            unit="s",
+            exclusive_min=True,
+            doc="innovations beyond their gate longer: invalid, reset",
+        ),
     )
     invalid_hold_s: float = field(
-        default=1.0, metadata=spec(min=0.0, unit="s", doc="invalid after a reset, at least")
+        default=1.0,
+        metadata=spec(min=0.0, unit="s", doc="invalid at least this long after a reset or IMU gap"),
     )
-    max_position_std_m: float = field(default=5.0, metadata=spec(min=0.0, unit="m"))
-    max_velocity_std_mps: float = field(default=2.0, metadata=spec(min=0.0, unit="m/s"))
+    max_position_std_m: float = field(
+        default=5.0, metadata=spec(doc="position 1-sigma above this: invalid", min=0.0, unit="m")
+    )
+    max_velocity_std_mps: float = field(
+        default=2.0, metadata=spec(doc="velocity 1-sigma above this: invalid", min=0.0, unit="m/s")
+    )
     max_tilt_error_rad: float = field(
-        default=0.3, metadata=spec(min=0.0, unit="rad", doc="filtered accel-vs-estimate tilt")
+        default=0.3,
+        metadata=spec(min=0.0, unit="rad", doc="filtered tilt disagreement above this: invalid"),
     )
 
 
@@ -61,12 +104,24 @@ class EkfParams:
     """The sensor-based estimator: attitude filter + Kalman filter on position/velocity."""
 
     # attitude (complementary filter on SO(3), Mahony-type, GPS-aided tilt)
-    att_kp: float = field(default=0.6, metadata=spec(min=0.0, unit="rad/s per rad"))
-    att_ki: float = field(default=0.09, metadata=spec(min=0.0, unit="rad/s^2 per rad"))
-    mag_kp: float = field(default=0.4, metadata=spec(min=0.0, unit="rad/s per rad"))
-    align_time_s: float = field(default=2.0, metadata=spec(min=0.0, unit="s"))
-    align_gain_factor: float = field(default=8.0, metadata=spec(min=1.0))
-    gyro_bias_max_radps: float = field(default=0.1, metadata=spec(min=0.0, unit="rad/s"))
+    att_kp: float = field(
+        default=0.6, metadata=spec(doc="tilt correction gain", min=0.0, unit="rad/s per rad")
+    )
+    att_ki: float = field(
+        default=0.09, metadata=spec(doc="gyro bias learning gain", min=0.0, unit="rad/s^2 per rad")
+    )
+    mag_kp: float = field(
+        default=0.4, metadata=spec(doc="heading correction gain", min=0.0, unit="rad/s per rad")
+    )
+    align_time_s: float = field(
+        default=2.0, metadata=spec(doc="fast alignment after the first attitude", min=0.0, unit="s")
+    )
+    align_gain_factor: float = field(
+        default=8.0, metadata=spec(doc="gain multiplier during the fast alignment", min=1.0)
+    )
+    gyro_bias_max_radps: float = field(
+        default=0.1, metadata=spec(doc="gyro bias estimate limit", min=0.0, unit="rad/s")
+    )
     mag_declination_deg: float = field(
         default=4.09,
         metadata=spec(min=-180.0, max=180.0, unit="deg", doc="atan2(E, N) of the field; plant's"),
@@ -75,46 +130,93 @@ class EkfParams:
         default=0.5, metadata=spec(min=0.05, unit="s", doc="GPS dv window for tilt aiding")
     )
     accel_gravity_gate_mps2: float = field(
-        default=1.0, metadata=spec(min=0.0, unit="m/s^2", doc="| |f| - g | for gravity-only tilt")
+        default=1.0,
+        metadata=spec(
+            min=0.0, unit="m/s^2", doc="without GPS, accel is gravity if abs(norm(f) - g) < this"
+        ),
     )
     # position/velocity Kalman filter (states per axis: p, v, accel bias, [baro offset])
-    accel_noise_mps2_rthz: float = field(default=0.25, metadata=spec(min=0.0, unit="m/s^2/rtHz"))
-    accel_bias_noise_mps3_rthz: float = field(
-        default=0.002, metadata=spec(min=0.0, unit="m/s^3/rtHz")
+    accel_noise_mps2_rthz: float = field(
+        default=0.25,
+        metadata=spec(
+            doc="velocity process noise (accel + tilt errors)", min=0.0, unit="m/s^2/rtHz"
+        ),
     )
-    accel_bias_init_std_mps2: float = field(default=0.2, metadata=spec(min=0.0, unit="m/s^2"))
-    baro_offset_noise_m_rts: float = field(default=0.02, metadata=spec(min=0.0, unit="m/rts"))
-    gps_pos_noise_min_m: float = field(default=0.3, metadata=spec(min=0.01, unit="m"))
-    gps_alt_noise_min_m: float = field(default=0.5, metadata=spec(min=0.01, unit="m"))
-    gps_vel_noise_mps: float = field(default=0.1, metadata=spec(min=0.01, unit="m/s"))
-    gps_delay_s: float = field(default=0.0, metadata=spec(min=0.0, max=0.5, unit="s"))
-    baro_noise_m: float = field(default=0.15, metadata=spec(min=0.01, unit="m"))
-    baro_fusion_hz: float = field(default=50.0, metadata=spec(min=1.0, unit="Hz"))
-    gps_pos_gate_sigma: float = field(default=5.0, metadata=spec(min=1.0))
-    gps_vel_gate_sigma: float = field(default=5.0, metadata=spec(min=1.0))
-    baro_gate_sigma: float = field(default=5.0, metadata=spec(min=1.0))
+    accel_bias_noise_mps3_rthz: float = field(
+        default=0.002,
+        metadata=spec(doc="accelerometer bias random walk", min=0.0, unit="m/s^3/rtHz"),
+    )
+    accel_bias_init_std_mps2: float = field(
+        default=0.2, metadata=spec(doc="initial accelerometer bias 1-sigma", min=0.0, unit="m/s^2")
+    )
+    baro_offset_noise_m_rts: float = field(
+        default=0.02, metadata=spec(doc="baro offset random walk", min=0.0, unit="m/rts")
+    )
+    gps_pos_noise_min_m: float = field(
+        default=0.3, metadata=spec(doc="floor on the reported eph", min=0.01, unit="m")
+    )
+    gps_alt_noise_min_m: float = field(
+        default=0.5, metadata=spec(doc="floor on the reported epv", min=0.01, unit="m")
+    )
+    gps_vel_noise_mps: float = field(
+        default=0.1, metadata=spec(doc="GPS velocity 1-sigma per axis", min=0.01, unit="m/s")
+    )
+    gps_delay_s: float = field(
+        default=0.0,
+        metadata=spec(doc="a fix describes time_usec - delay", min=0.0, max=0.5, unit="s"),
+    )
+    baro_noise_m: float = field(
+        default=0.15, metadata=spec(doc="baro altitude 1-sigma after averaging", min=0.01, unit="m")
+    )
+    baro_fusion_hz: float = field(
+        default=50.0,
+        metadata=spec(doc="baro samples averaged, fused at this rate", min=1.0, unit="Hz"),
+    )
+    gps_pos_gate_sigma: float = field(
+        default=5.0, metadata=spec(doc="GPS position/altitude innovation gate", min=1.0)
+    )
+    gps_vel_gate_sigma: float = field(
+        default=5.0, metadata=spec(doc="GPS velocity innovation gate", min=1.0)
+    )
+    baro_gate_sigma: float = field(default=5.0, metadata=spec(doc="baro innovation gate", min=1.0))
 
 
 @dataclass(frozen=True)
 class MocapParams:
     """Motion capture (ODOMETRY) + IMU."""
 
-    pos_noise_m: float = field(default=0.005, metadata=spec(min=1e-4, unit="m"))
-    att_kp: float = field(default=5.0, metadata=spec(min=0.0, unit="rad/s per rad"))
-    att_ki: float = field(default=0.5, metadata=spec(min=0.0, unit="rad/s^2 per rad"))
-    accel_noise_mps2_rthz: float = field(default=0.5, metadata=spec(min=0.0, unit="m/s^2/rtHz"))
-    accel_bias_noise_mps3_rthz: float = field(
-        default=0.01, metadata=spec(min=0.0, unit="m/s^3/rtHz")
+    pos_noise_m: float = field(
+        default=0.005, metadata=spec(doc="ODOMETRY position 1-sigma", min=1e-4, unit="m")
     )
-    pos_gate_sigma: float = field(default=10.0, metadata=spec(min=1.0))
-    gyro_bias_max_radps: float = field(default=0.1, metadata=spec(min=0.0, unit="rad/s"))
+    att_kp: float = field(
+        default=5.0,
+        metadata=spec(doc="pull toward the ODOMETRY attitude", min=0.0, unit="rad/s per rad"),
+    )
+    att_ki: float = field(
+        default=0.5, metadata=spec(doc="gyro bias learning gain", min=0.0, unit="rad/s^2 per rad")
+    )
+    accel_noise_mps2_rthz: float = field(
+        default=0.5, metadata=spec(doc="velocity process noise", min=0.0, unit="m/s^2/rtHz")
+    )
+    accel_bias_noise_mps3_rthz: float = field(
+        default=0.01,
+        metadata=spec(doc="accelerometer bias random walk", min=0.0, unit="m/s^3/rtHz"),
+    )
+    pos_gate_sigma: float = field(
+        default=10.0, metadata=spec(doc="ODOMETRY position innovation gate", min=1.0)
+    )
+    gyro_bias_max_radps: float = field(
+        default=0.1, metadata=spec(doc="gyro bias estimate limit", min=0.0, unit="rad/s")
+    )
 
 
 @dataclass(frozen=True)
 class EstimatorParams:
     """Top level of estimator.toml."""
 
-    name: str = field(default="ekf", metadata=spec(choices=("ekf", "mocap", "truth")))
+    name: str = field(
+        default="ekf", metadata=spec(doc="estimator", choices=("ekf", "mocap", "truth"))
+    )
     origin: OriginParams = field(default_factory=OriginParams)
     health: HealthParams = field(default_factory=HealthParams)
     ekf: EkfParams = field(default_factory=EkfParams)
@@ -124,3 +226,26 @@ class EstimatorParams:
 def load_params(path: str | Path | None = None) -> EstimatorParams:
     """Parameters from a TOML file (defaults for what it leaves out); None -> the defaults."""
     return EstimatorParams() if path is None else load(EstimatorParams, path)
+
+
+def markdown_table() -> str:
+    """The parameter table of docs/estimation.md (a test checks the docs contain it)."""
+    import dataclasses
+
+    rows = ["| key | default | unit | meaning |", "| --- | --- | --- | --- |"]
+
+    def walk(cls, obj, prefix: str) -> None:
+        for f in dataclasses.fields(cls):
+            v = getattr(obj, f.name)
+            key = f"{prefix}{f.name}"
+            if dataclasses.is_dataclass(v):
+                walk(type(v), v, f"{key}.")
+                continue
+            meta = f.metadata or {}
+            doc = meta.get("doc", "")
+            if meta.get("choices"):
+                doc = (doc + ": " if doc else "") + "one of " + ", ".join(meta["choices"])
+            rows.append(f"| `{key}` | {v!r} | {meta.get('unit', '')} | {doc} |")
+
+    walk(EstimatorParams, EstimatorParams(), "")
+    return "\n".join(rows)

@@ -202,12 +202,13 @@ def _unit(a: V3) -> V3:
 
 
 def bench(n: int = 20000) -> dict[str, float]:
-    """Per-sample cost (us) of the default estimator: on_imu, on_gps, state(). Prints it."""
+    """Per-sample cost (us) of the default estimator: on_imu, state(), health() (what the
+    500 Hz loop calls per IMU sample) and on_gps (10 Hz). Prints it."""
     from autopilot.estimation import make_estimator
 
     samples = list(stream(circle(), n / 500.0))
     est = make_estimator("ekf")
-    t_imu = t_gps = t_state = 0.0
+    t_imu = t_gps = t_state = t_health = 0.0
     n_gps = 0
     for _, imu, gps in samples:
         t0 = time.perf_counter()
@@ -215,6 +216,8 @@ def bench(n: int = 20000) -> dict[str, float]:
         t1 = time.perf_counter()
         est.state()
         t2 = time.perf_counter()
+        est.health()
+        t_health += time.perf_counter() - t2
         t_imu += t1 - t0
         t_state += t2 - t1
         if gps is not None:
@@ -225,6 +228,7 @@ def bench(n: int = 20000) -> dict[str, float]:
     out = {
         "on_imu_us": t_imu / len(samples) * 1e6,
         "state_us": t_state / len(samples) * 1e6,
+        "health_us": t_health / len(samples) * 1e6,
         "on_gps_us": t_gps / max(n_gps, 1) * 1e6,
     }
     print("estimator 'ekf' per-sample cost: " + ", ".join(f"{k} {v:.1f}" for k, v in out.items()))
