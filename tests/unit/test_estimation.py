@@ -409,3 +409,10 @@ def test_synthetic_generator_is_physical():
     _truth, imu, gps = next(iter(stream(hover(), 0.01, SensorNoise.ideal())))
     assert imu.accel_frd_mps2 == pytest.approx((0.0, 0.0, -9.80665))
     assert gps is not None and isinstance(imu, ImuMeasurement)
+
+
+def test_docs_parameter_table_is_the_generated_one():
+    from autopilot.estimation.params import markdown_table
+
+    docs = Path(__file__).resolve().parents[2] / "docs" / "estimation.md"
+    assert markdown_table() in docs.read_text()
