@@ -76,6 +76,8 @@ def build(args: argparse.Namespace):
     from autopilot.control.registry import make_controller
     from autopilot.core import Autopilot
     from autopilot.estimation import make_estimator
+    from autopilot.estimation.params import OriginParams
+    from autopilot.estimation.params import load_params as load_estimator_params
     from autopilot.flight.logic import FlightLogic
     from autopilot.mavlink.gcs import GcsEndpoint
     from autopilot.mavlink.link import Link
@@ -91,7 +93,13 @@ def build(args: argparse.Namespace):
     ctrl_name = args.controller or params.controller.name
     est_name = args.estimator or params.estimator.name
     controller = make_controller(ctrl_name, _rel(base, params.controller.params))
-    estimator = make_estimator(est_name, _rel(base, params.estimator.params))
+    est_params = load_estimator_params(_rel(base, params.estimator.params))
+    estimator = make_estimator(est_name, est_params)
+
+    def truth_factory(origin):
+        o = OriginParams("configured", origin.lat_deg, origin.lon_deg, origin.alt_m)
+        return make_estimator("truth", replace(est_params, origin=o))
+
     hover = float(getattr(controller, "hover_thrust_n", 0.8 * 9.81))
     flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
     plant = Link(args.plant, args.sysid, 1, "plant")
@@ -116,6 +124,7 @@ def build(args: argparse.Namespace):
         telemetry=telemetry or NullTelemetry(args.sysid),
         timing=LoopTiming(params.loop.rate_hz),
         controller_name=ctrl_name,
+        truth_factory=truth_factory,
     )
     return ap, telemetry
 

@@ -69,7 +69,10 @@ class Autopilot:
     lockstep: bool = True
     telemetry: Any = None
     timing: Any = None
-    truth: Any = None  # a "truth" estimator fed HIL_STATE_QUATERNION, for telemetry only
+    # Ground truth for telemetry only: a "truth" estimator built, once the flight estimator
+    # has fixed its local origin, with that same origin, so the two compare in one frame.
+    truth_factory: Callable[[Any], Any] | None = None
+    truth: Any = None
     counters: Counters = field(default_factory=Counters)
     controller_name: str = ""
     on_tick: Callable[[Autopilot], None] | None = None
@@ -161,6 +164,10 @@ class Autopilot:
         elif kind == "HIL_STATE_QUATERNION":
             m = plant_codec.state_from_hil_state_quaternion(msg)
             self.estimator.on_state_quaternion(m)
+            if self.truth is None and self.truth_factory is not None:
+                origin = self.estimator.origin
+                if origin is not None:
+                    self.truth = self.truth_factory(origin)
             if self.truth is not None:
                 self.truth.on_state_quaternion(m)
                 self._truth_seen = True
@@ -200,6 +207,7 @@ class Autopilot:
         was_flying = self.flight.armed
         self.estimator.reset()
         self.controller.reset()
+        self.truth, self._truth_seen = None, False
         self._next_tick_s = usec * 1e-6
         if was_flying:
             self.flight.disarm(force=True)

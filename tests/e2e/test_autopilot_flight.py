@@ -1,0 +1,164 @@
+"""The real `simplant` and `autopilot` processes in lockstep, flown by a test ground station.
+
+Issue 4's end-to-end check: arm, take off to 2 m, hold 10 s of simulated time, land, disarm;
+LOCAL_POSITION_NED within 0.1 m of -2 m during the hold; ground truth (zenoh `state.truth`)
+agreeing with the estimate; zenoh `state` at its configured rate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import pytest
+
+from quadsil import px4modes
+from tests.conftest import free_tcp_port, free_udp_port
+from tests.support.procs import Gcs, Proc, running, wait_for
+
+pytestmark = pytest.mark.e2e
+
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+ARMED = 128
+
+
+def _params(tmp_path, **flight) -> str:
+    lines = ["[flight]"] + [f"{k} = {v}" for k, v in flight.items()]
+    p = tmp_path / "ap.toml"
+    p.write_text("\n".join(lines) + "\n")
+    return str(p)
+
+
+class ZenohStates:
+    """Collects `quadsil/1/state` samples in a background zenoh session."""
+
+    def __init__(self, port: int) -> None:
+        import zenoh
+
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("listen/endpoints", "[]")
+        cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        self.session = zenoh.open(cfg)
+        self.samples: list[tuple[float, dict]] = []
+        self._lock = threading.Lock()
+        self.sub = self.session.declare_subscriber("quadsil/1/state", self._on)
+
+    def _on(self, sample) -> None:
+        doc = json.loads(sample.payload.to_bytes())
+        with self._lock:
+            self.samples.append((time.monotonic(), doc))
+
+    def snapshot(self) -> list[tuple[float, dict]]:
+        with self._lock:
+            return list(self.samples)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def test_takeoff_hold_land_in_lockstep(tmp_path) -> None:
+    plant_port, gcs_port, z_port = free_udp_port(), free_udp_port(), free_tcp_port()
+    plant = Proc(
+        [
+            "simplant",
+            "--link",
+            f"udpin:127.0.0.1:{plant_port}",
+            "--scenario",
+            "hover",
+            "--seed",
+            "3",
+        ],
+        "simplant",
+    )
+    ap = Proc(
+        [
+            "autopilot",
+            "--plant", f"udpout:127.0.0.1:{plant_port}",
+            "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+            "--api", "none",
+            "--zenoh-listen", f"tcp/127.0.0.1:{z_port}",
+            "--params", _params(tmp_path, takeoff_alt_m=2.0),
+        ],
+        "autopilot",
+    )  # fmt: skip
+    gcs = Gcs(gcs_port)
+    with running(plant, ap):
+        try:
+            gcs.wait_heartbeat(30)
+            z = ZenohStates(z_port)
+            try:
+                _fly(gcs, z, ap, plant)
+            finally:
+                z.close()
+        finally:
+            gcs.close()
+        assert ap.alive() and plant.alive(), ap.output + plant.output
+
+
+def _fly(gcs: Gcs, z: ZenohStates, ap: Proc, plant: Proc) -> None:
+    # Arming waits for the estimator to converge (pre-arm check), as PX4's does.
+    def try_arm():
+        ack = gcs.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        return ack.result == 0
+
+    wait_for(try_arm, 30, "arming accepted", poll=0.2)
+    # NaN altitude: the takeoff-altitude parameter (2 m here) above the ground, as in PX4.
+    ack = gcs.command(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    assert ack.result == 0, ack
+
+    # The hold starts 1 s (simulated) after the autopilot reports AUTO.LOITER (takeoff done).
+    loiter = px4modes.lookup("AUTO.LOITER").custom_mode
+    takeoff = px4modes.lookup("AUTO.TAKEOFF").custom_mode
+    seen_takeoff = False
+    hold: list[tuple[float, float]] = []
+    t_hold0 = None
+    t_last = 0.0
+    end = time.monotonic() + 120
+    while time.monotonic() < end:
+        m = gcs.recv(["LOCAL_POSITION_NED", "HEARTBEAT"], 5)
+        assert m is not None, "telemetry stopped\n" + ap.output
+        if m.get_type() == "HEARTBEAT":
+            seen_takeoff = seen_takeoff or m.custom_mode == takeoff
+            if t_hold0 is None and seen_takeoff and m.custom_mode == loiter:
+                t_hold0 = t_last + 1.0
+            continue
+        t_last = t = m.time_boot_ms / 1000.0
+        if t_hold0 is not None and t >= t_hold0:
+            hold.append((t, m.z))
+            if t - t_hold0 >= 10.0:
+                break
+    assert hold and hold[-1][0] - hold[0][0] >= 9.9, f"hold too short: {len(hold)} samples"
+    worst = max(abs(zz + 2.0) for _, zz in hold)
+    assert worst < 0.1, f"altitude off by {worst:.3f} m during the hold"
+
+    # Truth vs estimate over the hold (the EKF's stated accuracy: 0.1 m horizontal, 0.15 m
+    # vertical at this noise, docs/estimation.md), and zenoh `state` at its 100 Hz rate of
+    # the autopilot clock: in lockstep that is 100 samples per simulated second.
+    samples = z.snapshot()
+    assert samples, "no zenoh state received"
+    with_truth = [d for _, d in samples if d.get("truth")]
+    assert with_truth, "no truth in zenoh state"
+    for d in with_truth[-200:]:
+        est, tru = d["estimate"]["position_m"], d["truth"]["position_m"]
+        assert math.hypot(est[0] - tru[0], est[1] - tru[1]) < 0.2, (est, tru)
+        assert abs(est[2] - tru[2]) < 0.2, (est, tru)
+    ts = [d["t_s"] for _, d in samples]
+    span = ts[-1] - ts[0]
+    rate = (len(ts) - 1) / span
+    assert 80.0 < rate < 120.0, f"state at {rate:.1f} Hz of autopilot time"
+
+    ack = gcs.command(MAV_CMD_NAV_LAND)
+    assert ack.result == 0
+
+    def disarmed():
+        m = gcs.recv("HEARTBEAT", 2)
+        return m is not None and not (m.base_mode & ARMED)
+
+    wait_for(disarmed, 60, "disarm after landing", poll=0.0)

@@ -1,0 +1,119 @@
+"""Start the real programs as child processes, and talk to them like a ground station.
+
+Every process started here is stopped by the caller's context manager, with a bounded wait;
+every wait has a timeout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class Proc:
+    """A child process whose output is collected in the background (never blocks on a pipe)."""
+
+    def __init__(self, args: list[str], name: str) -> None:
+        self.name = name
+        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", *args],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def alive(self) -> bool:
+        return self.p.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5)
+        self._t.join(2)
+        return self.p.returncode
+
+
+@contextlib.contextmanager
+def running(*procs: Proc) -> Iterator[tuple[Proc, ...]]:
+    try:
+        yield procs
+    finally:
+        for p in reversed(procs):
+            p.stop()
+
+
+def wait_for(pred: Callable[[], object], timeout: float, what: str, poll: float = 0.02) -> object:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(poll)
+    raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+class Gcs:
+    """A minimal ground station on udpin:127.0.0.1:PORT (where the autopilot sends)."""
+
+    def __init__(self, port: int, sysid: int = 255) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=sysid, source_component=190, dialect="common"
+        )
+        self.conn.mav.robust_parsing = True
+        self.target = 1
+
+    def recv(self, types: list[str] | str | None, timeout: float):
+        return self.conn.recv_match(type=types, blocking=True, timeout=timeout)
+
+    def wait_heartbeat(self, timeout: float = 20.0):
+        m = self.recv("HEARTBEAT", timeout)
+        if m is None:
+            raise TimeoutError("no HEARTBEAT from the autopilot")
+        self.target = m.get_srcSystem()
+        self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)  # a GCS, so the autopilot sees us
+        return m
+
+    def command(self, cmd: int, *params: float, timeout: float = 5.0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.target, 1, cmd, 0, *p)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.recv("COMMAND_ACK", end - time.monotonic())
+            if m is not None and m.command == cmd:
+                return m
+        raise TimeoutError(f"no COMMAND_ACK for command {cmd}")
+
+    def close(self) -> None:
+        self.conn.close()
