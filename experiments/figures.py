@@ -44,7 +44,7 @@ def tracking(runs: Mapping[str, RunResult], out: Path) -> Path:
         ax.set_ylabel(f"{'xyz'[i]} [m] (ENU)")
         ax.grid(alpha=0.3)
     axs[0].legend(loc="upper right", fontsize=8)
-    axs[0].set_title("Position tracking, paper scenario")
+    axs[0].set_title(f"Position tracking, scenario {first.meta.get('scenario', '?')!s}")
     axs[-1].set_xlabel("t [s]")
     return _save(fig, out, "tracking.png")
 

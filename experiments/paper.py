@@ -69,6 +69,12 @@ def _fmt(v: Any, scale: float | None, fmt: str) -> str:
     return fmt.format(v * scale)
 
 
+def _tail(m: dict[str, Any], settle: str) -> str:
+    fin = _fmt(m["final_position_error_m"], 1.0, "{:.3f}")
+    sat = _fmt(m["thrust_saturated_fraction"], 1.0, "{:.3f}")
+    return f"{fin} | {sat} | {settle} | {m['diverged']} |\n"
+
+
 def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
     lines = ["| metric | " + " | ".join(names) + " | best |", "|---|" + "---|" * (len(names) + 1)]
     wins: dict[str, str] = {}
@@ -187,18 +193,18 @@ def run_study(
     table = "# The paper's comparison (scenarios/paper.toml, 1 kHz, true state)\n\n"
     table += make_table(metrics, ("ft", "pid", "smc"))
     if extra:
-        table += "\n## Checks\n\n| run | RMS [5, 20] s [cm] | settling [s] | diverged |\n"
-        table += "|---|---|---|---|\n"
+        table += "\n## Checks\n\n| run | RMS [5, 20] s [cm] | final error [m] | thrust saturated "
+        table += "| settling [s] | diverged |\n|---|---|---|---|---|---|\n"
         for name, m in extra["heavy_vehicle"].items():
             if isinstance(m, dict):
                 rms = _fmt(m["rms_position_error_m"], 100.0, "{:.1f}")
                 settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
                 table += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N) | {rms} | "
-                table += f"{settle} | {m['diverged']} |\n"
+                table += _tail(m, settle)
         for name, m in extra["ft_ablations"].items():
             rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
             settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
-            table += f"| ft, {name.replace('_', ' ')} | {rms} | {settle} | {m['diverged']} |\n"
+            table += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
     (out / "table.md").write_text(table)
     paths = figures.all_figures(runs, out)
     print(f"wrote {out / 'metrics.json'}, {out / 'table.md'} and {len(paths)} figures", flush=True)

@@ -4,8 +4,9 @@ plant, limits, rate and true state as the finite-time controller.
     python -m experiments.tune_baselines --out results/tuning
 
 Objective: the RMS position error over [5, 20] s, among candidates that settle into 0.1 m, do
-not diverge and do not chatter (mean |change of u2..u4| per period after 5 s below
-CHATTER_MAX, a lot more than the finite-time controller's, so smooth high gain is allowed).
+not diverge and do not chatter: their moment activity (mean |change of u2..u4| per period
+after 5 s) is at most CHATTER_FACTOR times the finite-time controller's on the same run, so a
+baseline cannot win by working the actuators a hundred times harder.
 Ties go to the shorter settling time. The winners are what gains.toml ships.
 
 PID: each loop has its closed-loop poles at -w (triple): kd = 3 w, kp = 3 w^2, ki = w^3.
@@ -27,7 +28,7 @@ from autopilot.control.params import ControlParams, PIDAxes, SMCAxes
 from experiments.closed_loop import run_scenario
 from experiments.metrics import compute_metrics
 
-CHATTER_MAX = 0.05  # mean |delta u_moment| per 1 ms period after 5 s (FT: ~1e-3)
+CHATTER_FACTOR = 5.0  # admissible moment activity: at most this times the finite-time law's
 
 
 def pid_axes(w: float, i_max: float) -> PIDAxes:
@@ -69,17 +70,17 @@ def evaluate(args: tuple[str, dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def admissible(row: dict[str, Any]) -> bool:
+def admissible(row: dict[str, Any], chatter_max: float) -> bool:
     return (
         not row["diverged"]
         and row["settling_time_s"] is not None
         and row["rms_position_error_m"] is not None
-        and row["chatter"] <= CHATTER_MAX
+        and row["chatter"] <= chatter_max
     )
 
 
-def best(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
-    ok = [r for r in rows if admissible(r)]
+def best(rows: list[dict[str, Any]], chatter_max: float) -> dict[str, Any] | None:
+    ok = [r for r in rows if admissible(r, chatter_max)]
     return (
         min(ok, key=lambda r: (round(r["rms_position_error_m"], 5), r["settling_time_s"]))
         if ok
@@ -100,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {}
+    ft = compute_metrics(run_scenario("ft", scenario="paper", params=ControlParams()))
+    cmax = CHATTER_FACTOR * ft["moment_activity"]
+    print(f"ft activity {ft['moment_activity']:.3g}: admissible up to {cmax:.3g}", flush=True)
     with Pool(a.jobs) as pool:
         # PID: position bandwidth x integral clamp x attitude bandwidth
         pid1 = grid(
@@ -109,29 +113,35 @@ def main(argv: list[str] | None = None) -> int:
             i_max_att=[20.0],
         )
         rows = pool.map(evaluate, [("pid", c) for c in pid1])
-        report["pid"] = {"grid": rows, "best": best(rows)}
+        report["pid"] = {"grid": rows, "best": best(rows, cmax)}
         print("pid best", report["pid"]["best"], flush=True)
         # SMC: position loop with a fixed attitude loop, then the attitude loop
         att0 = {"lam_att": 20.0, "k_lin_att": 20.0, "k_sw_att": 5.0, "phi_att": 0.2}
         smc1 = grid(
-            lam=[1.0, 2.0, 3.0, 4.0],
-            k_lin=[2.0, 3.0, 5.0, 8.0],
-            k_sw=[1.5, 3.0],
-            phi=[0.02, 0.05, 0.2],
+            lam=[1.0, 2.0, 3.0, 4.0, 6.0],
+            k_lin=[2.0, 3.0, 5.0, 8.0, 12.0],
+            k_sw=[1.5, 3.0, 5.0],
+            phi=[0.02, 0.05, 0.1, 0.2],
         )
         rows = pool.map(evaluate, [("smc", {**c, **att0}) for c in smc1])
-        b = best(rows)
+        b = best(rows, cmax)
         pos = {k: b[k] for k in ("lam", "k_lin", "k_sw", "phi")} if b else {}
         smc2 = grid(
             lam_att=[10.0, 20.0, 30.0], k_lin_att=[10.0, 20.0, 40.0], k_sw_att=[5.0], phi_att=[0.2]
         )
         rows2 = pool.map(evaluate, [("smc", {**pos, **c}) for c in smc2]) if b else []
-        report["smc"] = {"grid_position": rows, "grid_attitude": rows2, "best": best(rows + rows2)}
+        report["smc"] = {
+            "grid_position": rows,
+            "grid_attitude": rows2,
+            "best": best(rows + rows2, cmax),
+        }
         print("smc best", report["smc"]["best"], flush=True)
     report["meta"] = {
         "objective": "rms_position_error_m over [5, 20] s",
         "admissible": "settles into 0.1 m, does not diverge, moment_activity <= chatter_max",
-        "chatter_max": CHATTER_MAX,
+        "chatter_factor": CHATTER_FACTOR,
+        "ft_moment_activity": ft["moment_activity"],
+        "chatter_max": cmax,
         "scenario": "paper",
     }
     (out / "tuning.json").write_text(json.dumps(report, indent=2) + "\n")
