@@ -47,6 +47,7 @@ ODOMETRY_ESTIMATOR_TYPE = mavlink.MAV_ESTIMATOR_TYPE_MOCAP  # ground truth, as a
 NAN = float("nan")
 UNKNOWN_COVARIANCE: tuple[float, ...] = (NAN,) + (0.0,) * 20  # MAVLink: NaN first = unknown
 UINT16_UNKNOWN = 65535
+DRAIN_MAX = 64  # datagrams read per wake-up before deadlines and stop() are checked again
 REORDER_WINDOW_US = 1_000_000  # real time: older controls within this window are reordered
 
 _MSG_ACTUATORS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
@@ -832,11 +833,13 @@ class HilServer:
                     continue
                 if not self._wait(deadline - now):
                     continue
-                while got is None:
+                for _ in range(DRAIN_MAX):  # bounded: a flood cannot starve re-sends or stop
                     data = tr.recv()
                     if data is None:
                         break
                     got = self._handle_datagram(data, t_usec)
+                    if got is not None:
+                        break
             if got is None:
                 return
             c.round_trip.add(clock() - sent_at)
@@ -882,7 +885,7 @@ class HilServer:
                     break
                 if not self._wait(remaining):
                     continue
-                while True:
+                for _ in range(DRAIN_MAX):  # bounded: a flood cannot hold up the deadline
                     data = tr.recv()
                     if data is None:
                         break

@@ -428,7 +428,9 @@ def test_realtime_silent_peer_means_zero_inputs(start):
     peer.answer(msgs[-1].time_usec, HOVER_CONTROL)
     stats = plant.stats()  # never answered again: after 0.5 s the plant drops to zero
     assert stats["steps"] == 500
-    assert 230 <= stats["zero_input_steps"] <= 260  # ~0.5 s of 1 s at 500 Hz
+    # step k is never taken before t0 + k dt, so every step after ~0.5 s is zero-input;
+    # a loaded machine can only add late steps to that, never remove any
+    assert 240 <= stats["zero_input_steps"] <= 499
 
 
 def test_bad_scenario_exits_nonzero_with_file_key_problem(tmp_path):
