@@ -128,3 +128,38 @@ def test_takeoff_and_circle_from_the_ground(scenario):
     assert rms(ev) < 0.12 and max(ev) < 0.4
     assert rms(ea) < math.radians(1.5) and max(ea) < math.radians(4.0)
     assert not invalid
+
+
+@pytest.mark.parametrize("scenario", ["hover", "gust"])
+def test_flies_on_its_own_estimate(scenario):
+    """Estimate in the loop: take off from the ground to 2 m on the "ekf" estimate alone
+    (first-fix origin, as the autopilot runs it) and hold; the true altitude stays within
+    0.15 m of 2 m (gust: wind and gusts push the vehicle too) and the estimate stays valid."""
+    plant = Plant.from_files(None, scenario, seed=5)
+    est = make_estimator(
+        "ekf", EstimatorParams(ekf=EkfParams(gps_delay_s=plant.scenario.sensors.gps_delay_s))
+    )
+    ctrl = make_controller("ft")
+    traj, t0, hold = None, 0.0, []
+    for _ in range(round(16.0 / DT_S)):
+        frame = plant.sample_sensors()
+        est.on_imu(imu_of(frame.imu))
+        if frame.gps is not None:
+            est.on_gps(gps_of(frame.gps))
+        t = plant.t_s
+        e = est.state()
+        health = est.health()
+        if traj is None:
+            if not health.valid:
+                plant.step((0.0, 0.0, 0.0, 0.0), DT_S)
+                continue
+            x, y, z = e.position_m
+            traj = make_trajectory("hover", start=e, blend_s=4.0, position_m=(x, y, z + 2.0))
+            t0 = t
+        assert health.valid, health.reason
+        out = ctrl.update(t - t0, e, traj.sample(t - t0), DT_S)
+        plant.step(out.u_commanded, DT_S)
+        if t - t0 > 8.0:
+            hold.append(plant.state.position_m[2])
+    assert len(hold) > 2000
+    assert max(abs(z - 2.0) for z in hold) < 0.15
