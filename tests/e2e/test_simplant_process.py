@@ -507,3 +507,33 @@ def test_fuzzed_datagrams_from_another_port_neither_crash_nor_redirect(start):
     assert stats["steps"] == 50
     assert stats["peer_changes"] == 0
     assert stats["malformed"] >= 0.95 * sent
+
+
+def test_a_flood_neither_starves_resends_nor_blocks_sigterm(start):
+    plant, peer = start("--ideal", "--lockstep-timeout", "0.1", scenario=AIR_SCENARIO)
+    peer.recv_step()
+    stop = threading.Event()
+
+    def flood() -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            junk = bytes(range(1, 200))
+            deadline = time.monotonic() + 10.0
+            while not stop.is_set() and time.monotonic() < deadline:
+                for _ in range(50):
+                    s.sendto(junk, peer.addr)
+
+    th = threading.Thread(target=flood, daemon=True)
+    th.start()
+    try:
+        time.sleep(0.3)
+        again = peer.recv_step(timeout_s=2.0)  # re-sends still come through the flood
+        assert again[-1].time_usec == 0
+        t0 = time.monotonic()
+        plant.proc.send_signal(signal.SIGTERM)
+        plant.proc.wait(3.0)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        stop.set()
+        th.join(5)
+    stats = plant.stats()
+    assert stats["resends"] >= 1 and stats["malformed"] > 100 and stats["steps"] == 0
