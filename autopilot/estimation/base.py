@@ -69,11 +69,6 @@ class Estimator(Protocol):
     def health(self, now_usec: int | None = None) -> EstimatorHealth: ...
 
 
-def finite(values: Sequence[float]) -> bool:
-    """All entries finite (cheap enough for the hot path: one sum)."""
-    return math.isfinite(math.fsum(values)) if len(values) > 4 else all(map(math.isfinite, values))
-
-
 def euler_rate_from_body_rate(euler_rad: Sequence[float], body_rate_flu: Sequence[float]) -> Vec3:
     """eta_dot = W(eta) omega for ZYX Euler angles (phi, theta, psi) and body FLU rate (rad/s).
 
