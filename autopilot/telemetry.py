@@ -82,8 +82,10 @@ class TelemetryConfig:
     )
     queue_size: int = field(default=512, metadata=spec(min=1, max=1_000_000, unit="samples"))
     idle_poll_s: float = field(
-        default=0.002,
-        metadata=spec(min=0.0001, max=0.1, unit="s", doc="worker sleep when the queue is empty"),
+        default=0.01,
+        metadata=spec(
+            min=0.0001, max=1.0, unit="s", doc="worker's longest sleep on an empty queue"
+        ),
     )
     worker_slice_s: float = field(
         default=0.0005,
@@ -230,6 +232,7 @@ class Telemetry:
         self._latest: dict[str, bytes] = {}
         self._stop = False
         self._closed = False
+        self._wake = threading.Event()  # set by close()
 
         try:
             self._session = zenoh.open(zenoh_config(cfg))
@@ -295,6 +298,7 @@ class Telemetry:
     def _run(self) -> None:
         q, lock, idle = self._queue, self._lock, self.config.idle_poll_s
         slice_s = self.config.worker_slice_s
+        wake = self._wake
         clock = time.perf_counter
         try:
             t_slice = clock()
@@ -304,7 +308,9 @@ class Telemetry:
                 if item is None:
                     if self._stop:
                         break
-                    time.sleep(idle)  # releases the GIL for the flight loop
+                    # Poll: publish() does not signal (a wake-up call would cost the loop
+                    # several us per sample); close() does, to stop at once.
+                    wake.wait(idle)  # releases the GIL for the flight loop
                     t_slice = clock()
                     continue
                 self._send(*item)
@@ -364,6 +370,7 @@ class Telemetry:
         self._closed = True
         deadline = time.monotonic() + (timeout_s or self.config.close_timeout_s)
         self._stop = True
+        self._wake.set()
         self._thread.join(max(0.0, 0.5 * (deadline - time.monotonic())))
         if self._thread.is_alive():  # a stalled put: give up the rest of the queue
             with self._lock:
@@ -531,8 +538,10 @@ def benchmark(
       loop);
     - `realtime`: sleeping to each deadline for `realtime_s`; lateness of the wake-ups.
 
-    Cost to the loop = (wall time with the tap - with NullTelemetry) per iteration, as a
-    fraction of the 1/loop_hz budget. Prints and returns the figures."""
+    Cost = (with the tap - with NullTelemetry) per iteration, as a fraction of the 1/loop_hz
+    budget, in wall time (what the loop feels, noisy on a loaded machine) and in CPU time of
+    the whole process (all threads, zenoh's own included: the robust figure). Prints and
+    returns the figures."""
     import socket
     import subprocess
     import sys
@@ -554,6 +563,7 @@ def benchmark(
         step = TimingStat(n_iter)
         tap_s, pub_s, calls = 0.0, 0.0, 0
         dropped0 = tel.dropped
+        cpu0 = time.process_time()  # all threads of this process, zenoh's included
         t0 = clock()
         t_prev = t0
         for k in range(n_iter):
@@ -584,8 +594,13 @@ def benchmark(
             tap_s += clock() - b
             lt.add("controller_us", (b - a) * 1e6)
         wall = clock() - t0
+        if isinstance(tel, Telemetry):  # the worker's backlog is part of this run's cost
+            while tel.stats()["queued"]:
+                time.sleep(0.002)
+        cpu = time.process_time() - cpu0
         out = {
             "wall_s": wall,
+            "cpu_us_per_iteration": cpu / n_iter * 1e6,
             "samples": calls,
             "dropped": tel.dropped - dropped0,
             "publish_call_us": pub_s / max(calls, 1) * 1e6,
@@ -641,15 +656,20 @@ def benchmark(
         ):
             null = min((run(NullTelemetry(), n, wait) for _ in range(2)), key=lambda r: r["wall_s"])
             tap = run(tel, n, wait)
-            while tel.stats()["queued"]:
-                time.sleep(0.005)
             r = {f"tap_{k}": v for k, v in tap.items()}
             r.update(
-                {f"null_{k}": v for k, v in null.items() if k.startswith(("loop", "wake", "iter"))}
+                {
+                    f"null_{k}": v
+                    for k, v in null.items()
+                    if k.startswith(("loop", "wake", "iter", "cpu"))
+                }
             )
             extra = tap["loop_us_per_iteration"] - null["loop_us_per_iteration"]
-            r["tap_cost_us_per_iteration"] = extra
-            r["tap_cost_fraction_of_budget"] = extra * 1e-6 * loop_hz
+            extra_cpu = tap["cpu_us_per_iteration"] - null["cpu_us_per_iteration"]
+            r["tap_wall_cost_us_per_iteration"] = extra
+            r["tap_wall_cost_fraction_of_budget"] = extra * 1e-6 * loop_hz
+            r["tap_cpu_cost_us_per_iteration"] = extra_cpu
+            r["tap_cpu_cost_fraction_of_budget"] = extra_cpu * 1e-6 * loop_hz
             results[name] = r
         cpu_used = time.process_time() - cpu0
         sub.stdin.write("\n")

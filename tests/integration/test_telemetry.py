@@ -425,3 +425,29 @@ def test_parameter_table_loads_through_tomlconfig():
 def test_listen_port_in_use_is_a_clear_error(tap: Telemetry, endpoint: str):
     with pytest.raises(TelemetryError, match="cannot open"):
         Telemetry(SYSID + 1, TelemetryConfig(listen=(endpoint,)))
+
+
+def test_docs_describe_the_schema_and_the_config():
+    """docs/telemetry.md names every field and config key, and its zenoh examples load."""
+    import dataclasses
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "telemetry.md").read_text()
+    fields = set(ENVELOPE_FIELDS) | set(STATE_FIELDS)
+    for topic, tf in TOPIC_FIELDS.items():
+        assert f"`quadsil/<sysid>/{topic}`" in doc, topic
+        fields |= set(tf)
+    for name in fields:
+        assert f"`{name}`" in doc, name
+    for f in dataclasses.fields(TelemetryConfig):
+        if f.name != "rates":
+            assert f"`{f.name}`" in doc, f.name
+    rates = TopicRates()
+    row = ", ".join(f"{rates.hz(t):g}" for t in TELEMETRY_TOPICS)
+    assert f"| {row} |" in doc, row
+    blocks = re.findall(r"```json5\n(.*?)```", doc, flags=re.S)
+    assert len(blocks) == 2
+    for text in blocks:
+        zenoh.Config.from_json5(text)  # raises on an unknown key or value
+    assert "BENCH_FIGURES" not in doc
