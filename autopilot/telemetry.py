@@ -271,7 +271,10 @@ class Telemetry:
     ) -> bool:
         """Hand one sample to the tap; True if it was queued. It is queued when due (see
         `should_publish`), when `force`, or for an on_change topic whose payload differs
-        from the last one queued. The dict then belongs to the tap: do not mutate it."""
+        from the last one queued. The dict then belongs to the tap: do not mutate it.
+        An unknown topic raises KeyError (a programming error, not a runtime condition)."""
+        if self._closed:
+            return False
         i = self._index[topic]
         due = self._due[i]
         if t_s >= due or t_s < self._last[i]:
@@ -280,8 +283,6 @@ class Telemetry:
                 nxt = t_s + self._period[i]
             self._due[i] = nxt - _CLOCK_EPS_S
         elif not (force or (i in self._on_change and payload != self._last_payload[i])):
-            return False
-        if self._closed:
             return False
         self._last[i] = t_s
         self._last_payload[i] = payload

@@ -235,6 +235,14 @@ def test_every_topic_payload_matches_the_schema_field_by_field(tap: Telemetry, s
     tm = docs["timing"][0]
     assert tm["controller_us"]["n"] == 20 and tm["controller_us"]["p50"] == pytest.approx(50.5)
     assert tm["telemetry_dropped"] == 0 and tm["iterations"] == 20
+    assert tm["estimator_us"] == {
+        "n": 0,
+        "p50": None,
+        "p90": None,
+        "p99": None,
+        "p999": None,
+        "max": None,
+    }  # no samples: NaN -> null
     st = docs["status"][0]
     assert st == {**st, "armed": True, "mode": "hold", "failsafe": None, "lockstep": True}
     assert set(TOPIC_FIELDS) == set(TELEMETRY_TOPICS)
