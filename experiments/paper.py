@@ -31,6 +31,23 @@ def ablation_params(base: ControlParams, **switches: Any) -> ControlParams:
     return dataclasses.replace(base, ft=dataclasses.replace(base.ft, ablation=ab))
 
 
+def alternative_tunings(base: ControlParams) -> dict[str, tuple[str, ControlParams]]:
+    """The fastest-settling admissible candidates of experiments/tune_baselines.py (the shipped
+    gains are the RMS-optimal ones): shown so that no metric is won by the choice of objective."""
+    from autopilot.control.params import PIDAxes, SMCAxes
+
+    def pid_axes(w: float, i_max: float) -> PIDAxes:
+        return PIDAxes(kp=(3 * w * w,) * 3, ki=(w**3,) * 3, kd=(3 * w,) * 3, i_max=(i_max,) * 3)
+
+    pid = dataclasses.replace(base.pid, position=pid_axes(2.5, 2.0), attitude=pid_axes(10.0, 20.0))
+    smc_pos = SMCAxes(lam=(6.0,) * 3, k_lin=(2.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
+    smc = dataclasses.replace(base.smc, position=smc_pos)
+    return {
+        "pid_settling_tuned": ("pid", dataclasses.replace(base, pid=pid)),
+        "smc_settling_tuned": ("smc", dataclasses.replace(base, smc=smc)),
+    }
+
+
 def tilt_params(base: ControlParams, tilt_deg: float) -> ControlParams:
     return dataclasses.replace(base, limits=dataclasses.replace(base.limits, tilt_max_deg=tilt_deg))
 
@@ -175,6 +192,11 @@ def run_study(
             r, base.limits.thrust_max_n, base.limits.moment_max
         )
         extra["ft_ablations"] = abl
+        alt = {}
+        for label, (ctrl, p) in alternative_tunings(base).items():
+            r = run_scenario(ctrl, scenario=SCENARIO, params=p, name=label)
+            alt[label] = compute_metrics(r, base.limits.thrust_max_n, base.limits.moment_max)
+        extra["alternative_tunings"] = alt
         print(
             "ablations: "
             + ", ".join(f"{k} {v['rms_position_error_m'] * 100:.2f} cm" for k, v in abl.items())
@@ -205,6 +227,23 @@ def run_study(
             rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
             settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
             table += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
+        table += (
+            "\n## Baselines tuned for settling instead of RMS (same grid, same admissibility)\n\n"
+            "| run | RMS [5, 20] s [cm] | max [10, 20] s [cm] | settling [s] | beats ft on |\n"
+            "|---|---|---|---|---|\n"
+        )
+        ft = metrics["ft"]
+        for name, m in extra["alternative_tunings"].items():
+            wins = [
+                k
+                for k in ("rms_position_error_m", "max_position_error_m", "settling_time_s")
+                if m[k] is not None and ft[k] is not None and m[k] < ft[k]
+            ]
+            table += (
+                f"| {name} | {_fmt(m['rms_position_error_m'], 100.0, '{:.2f}')} | "
+                f"{_fmt(m['max_position_error_m'], 100.0, '{:.2f}')} | "
+                f"{_fmt(m['settling_time_s'], 1.0, '{:.3f}')} | {', '.join(wins) or '-'} |\n"
+            )
     (out / "table.md").write_text(table)
     paths = figures.all_figures(runs, out)
     print(f"wrote {out / 'metrics.json'}, {out / 'table.md'} and {len(paths)} figures", flush=True)

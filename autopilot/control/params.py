@@ -154,7 +154,7 @@ class SMCAxes:
 
 def _smc_pos() -> SMCAxes:
     # tuned (experiments/tune_baselines.py)
-    return SMCAxes(lam=(3.0,) * 3, k_lin=(8.0,) * 3, k_sw=(3.0,) * 3, phi=(0.05,) * 3)
+    return SMCAxes(lam=(6.0,) * 3, k_lin=(5.0,) * 3, k_sw=(5.0,) * 3, phi=(0.1,) * 3)
 
 
 def _smc_att() -> SMCAxes:
