@@ -70,6 +70,82 @@ class StreamParams:
 
 
 @dataclass(frozen=True)
+class FailsafeParams:
+    """Failsafe triggers and actions (PX4's parameters and enum values, see docs/parameters.md)."""
+
+    gcs_loss_timeout_s: int = field(
+        default=10,
+        metadata=spec(min=1, max=300, unit="s", doc="COM_DL_LOSS_T: no GCS heartbeat this long"),
+    )
+    gcs_loss_action: int = field(
+        default=3,
+        metadata=spec(
+            choices=(0, 1, 2, 3), doc="NAV_DLL_ACT: 0 disabled, 1 hold, 2 return, 3 land"
+        ),
+    )
+    action_delay_s: float = field(
+        default=5.0,
+        metadata=spec(
+            min=0.0, max=25.0, unit="s", doc="COM_FAIL_ACT_T: hold this long before the action"
+        ),
+    )
+    offboard_loss_timeout_s: float = field(
+        default=1.0,
+        metadata=spec(min=0.1, max=60.0, unit="s", doc="COM_OF_LOSS_T: offboard stream lost"),
+    )
+    offboard_loss_action: int = field(
+        default=0,
+        metadata=spec(
+            choices=(0, 3, 4, 5),
+            doc="COM_OBL_RC_ACT: 0 position hold, 3 return, 4 land, 5 hold (loiter)",
+        ),
+    )
+    offboard_loss_land_s: float = field(
+        default=10.0,
+        metadata=spec(
+            min=0.0, max=600.0, unit="s", doc="offboard lost: land after holding this long; 0 never"
+        ),
+    )
+
+
+@dataclass(frozen=True)
+class GeofenceParams:
+    action: int = field(
+        default=2,
+        metadata=spec(
+            choices=(0, 1, 2, 3, 5), doc="GF_ACTION: 0 none, 1 warn, 2 hold, 3 return, 5 land"
+        ),
+    )
+    max_hor_dist_m: float = field(
+        default=100.0,
+        metadata=spec(min=0.0, max=10000.0, unit="m", doc="GF_MAX_HOR_DIST from home; 0 = off"),
+    )
+    max_ver_dist_m: float = field(
+        default=50.0,
+        metadata=spec(min=0.0, max=10000.0, unit="m", doc="GF_MAX_VER_DIST above home; 0 = off"),
+    )
+
+
+@dataclass(frozen=True)
+class MissionParams:
+    cruise_speed_mps: float = field(
+        default=1.0,
+        metadata=spec(min=0.1, max=20.0, unit="m/s", doc="MPC_XY_CRUISE: mission speed"),
+    )
+    acceptance_radius_m: float = field(
+        default=0.3,
+        metadata=spec(min=0.05, max=200.0, unit="m", doc="NAV_ACC_RAD: waypoint reached"),
+    )
+    min_alt_m: float = field(
+        default=0.5,
+        metadata=spec(min=0.0, max=100.0, unit="m", doc="lowest waypoint altitude above home"),
+    )
+    max_items: int = field(
+        default=256, metadata=spec(min=1, max=10000, doc="largest mission accepted")
+    )
+
+
+@dataclass(frozen=True)
 class AutopilotParams:
     loop: LoopParams = field(default_factory=LoopParams)
     flight: FlightParams = field(default_factory=FlightParams)
@@ -77,6 +153,9 @@ class AutopilotParams:
     controller: ControllerChoice = field(default_factory=ControllerChoice)
     streams: StreamParams = field(default_factory=StreamParams)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    failsafe: FailsafeParams = field(default_factory=FailsafeParams)
+    geofence: GeofenceParams = field(default_factory=GeofenceParams)
+    mission: MissionParams = field(default_factory=MissionParams)
 
 
 def load_params(path: str | Path | None) -> AutopilotParams:

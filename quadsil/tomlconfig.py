@@ -156,6 +156,9 @@ def _convert(tp: Any, value: Any, meta: Any, source: str, key: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(source, key, f"expected an integer, got {value!r}")
         _check_range(float(value), meta, source, key)
+        choices = meta.get("choices") if meta else None
+        if choices and value not in choices:
+            raise ConfigError(source, key, f"{value!r} is not one of {list(choices)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
