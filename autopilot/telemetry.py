@@ -282,9 +282,9 @@ class Telemetry:
             if nxt <= t_s or t_s < self._last[i]:  # first sample, fell behind, or clock reset
                 nxt = t_s + self._period[i]
             self._due[i] = nxt - _CLOCK_EPS_S
+            self._last[i] = t_s  # only scheduled samples: forced ones leave the grid alone
         elif not (force or (i in self._on_change and payload != self._last_payload[i])):
             return False
-        self._last[i] = t_s
         self._last_payload[i] = payload
         seq = self._seq[i] = self._seq[i] + 1
         q = self._queue

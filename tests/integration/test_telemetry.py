@@ -180,8 +180,13 @@ def test_decimation_by_the_autopilot_clock(tap: Telemetry):
     assert tap.publish("state", 0.0, {"k": -1})
     assert not tap.should_publish("state", dt)
     assert tap.should_publish("state", 0.01)
-    # forced out of schedule, without shifting the schedule
-    assert tap.publish("reference", 0.5, {"k": 0}, force=True)
+    # forced out of schedule (reference: last at 9.98 s, next due at 10.0 s), without
+    # shifting the schedule
+    assert not tap.should_publish("reference", 9.999)
+    assert not tap.publish("reference", 9.999, {"k": 0})
+    assert tap.publish("reference", 9.999, {"k": 0}, force=True)
+    assert not tap.should_publish("reference", 9.9995)
+    assert tap.should_publish("reference", 10.0)
     with pytest.raises(KeyError):
         tap.should_publish("nope", 0.0)
 
@@ -191,6 +196,8 @@ def test_rate_zero_turns_a_topic_off(endpoint: str):
     with Telemetry(SYSID, cfg) as tel:
         assert not any(tel.should_publish("observer", k * 0.002) for k in range(1000))
         assert tel.should_publish("state", 0.0)
+        assert tel.publish("observer", 5.0, {"x": 1}, force=True)  # forced: still goes out
+        assert not tel.should_publish("observer", 1.0)  # ... and does not re-enable it
 
 
 def test_every_topic_payload_matches_the_schema_field_by_field(tap: Telemetry, sub):
