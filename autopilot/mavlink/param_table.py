@@ -90,6 +90,7 @@ def _make(
     index: int | None = None,
     doc: str = "",
     reboot: bool = False,
+    unit: str = "",
 ) -> ParamDef:
     path = tuple(dotted.split("."))
     hint, f, default = _field(ROOTS[root], path)
@@ -116,7 +117,7 @@ def _make(
         kind=kind,
         in_flight=in_flight,
         doc=doc or meta.get("doc", "") or path[-1].replace("_", " "),
-        unit=meta.get("unit", ""),
+        unit=unit or meta.get("unit", ""),
         default=_as_number(kind, default, choices),
         min=meta.get("min"),
         max=meta.get("max"),
@@ -208,6 +209,7 @@ def _autopilot() -> list[ParamDef]:
             "flight.land_detect_speed_mps",
             True,
             doc="land detector: max vertical speed",
+            unit="m/s",
         ),
         _make("QS_LND_THR_FRAC", a, "flight.land_detect_thrust_frac", True),
         _make("QS_GROUND_ALT", a, "flight.ground_alt_m", True),
@@ -301,3 +303,42 @@ def _f32_shortest(v: float) -> float:
         if struct.pack("<f", s) == struct.pack("<f", v):
             return s
     return v
+
+
+# --- docs ------------------------------------------------------------------------------------
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def range_text(d: ParamDef) -> str:
+    if d.kind == "bool":
+        return "0, 1"
+    if d.choices:
+        if isinstance(d.choices[0], str):
+            return ", ".join(f"{i} {c}" for i, c in enumerate(d.choices))
+        return ", ".join(str(c) for c in d.choices)
+    lo = "-inf" if d.min is None else _fmt(d.min)
+    hi = "inf" if d.max is None else _fmt(d.max)
+    return f"{'(' if d.exclusive_min else '['}{lo}, {hi}{']' if d.max is not None else ')'}"
+
+
+def markdown_table(table: tuple[ParamDef, ...] = TABLE) -> str:
+    """The table of docs/parameters.md (a test checks the docs contain it)."""
+    rows = [
+        "| name | meaning | unit | default | range | type | in flight | field |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for d in table:
+        flight = "restart" if d.reboot else ("yes" if d.in_flight else "no")
+        typ = "REAL32" if d.kind == "float" else "INT32"
+        rows.append(
+            f"| `{d.name}` | {d.doc} | {d.unit} | {_fmt(d.default)} | {range_text(d)} | {typ} "
+            f"| {flight} | `{d.key}` |"
+        )
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())
