@@ -91,7 +91,8 @@ def compute_metrics(
         ],
         "rms_attitude_error_rad": _rms(np.linalg.norm(att_err[w_rms], axis=1)),
         "rms_yaw_error_rad": _rms(yaw_err[w_rms]),
-        "moment_activity": _activity(res),
+        "moment_activity": _activity(res, 0.0),
+        "moment_activity_after_5s": _activity(res, 5.0),
         "final_position_error_m": float(err[-1]) if err.size else math.nan,
         "simulated_s": float(t[-1] + res.dt_s) if t.size else 0.0,
         "wall_s": res.wall_s,
@@ -104,11 +105,11 @@ def compute_metrics(
     return _clean(out)
 
 
-def _activity(res: RunResult) -> float | None:
-    """Mean |change of the commanded moments u2..u4| per control period after 5 s: how hard
-    the law works the actuators (chattering shows here)."""
-    w = res.t_s >= 5.0
-    du = np.abs(np.diff(res.u_commanded[w][:, 1:], axis=0))
+def _activity(res: RunResult, t_from_s: float) -> float | None:
+    """Mean |change of the APPLIED moments u2..u4| per control period from t_from_s on: how
+    hard the law works the actuators (chattering and bang-bang transients show here)."""
+    w = res.t_s >= t_from_s
+    du = np.abs(np.diff(res.u_applied[w][:, 1:], axis=0))
     return float(np.mean(du)) if du.size else None
 
 

@@ -41,7 +41,8 @@ def alternative_tunings(base: ControlParams) -> dict[str, tuple[str, ControlPara
 
     pid = dataclasses.replace(base.pid, position=pid_axes(2.5, 2.0), attitude=pid_axes(10.0, 20.0))
     smc_pos = SMCAxes(lam=(6.0,) * 3, k_lin=(2.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
-    smc = dataclasses.replace(base.smc, position=smc_pos)
+    smc_att = SMCAxes(lam=(20.0,) * 3, k_lin=(20.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
+    smc = dataclasses.replace(base.smc, position=smc_pos, attitude=smc_att)
     return {
         "pid_settling_tuned": ("pid", dataclasses.replace(base, pid=pid)),
         "smc_settling_tuned": ("smc", dataclasses.replace(base, smc=smc)),
@@ -66,7 +67,7 @@ ROWS = [
     ),
     (
         "moment_activity",
-        "moment activity: mean abs change of u2..u4 per period",
+        "moment activity: mean abs change of applied u2..u4 per period",
         1.0,
         "{:.5f}",
         None,

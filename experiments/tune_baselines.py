@@ -4,9 +4,9 @@ plant, limits, rate and true state as the finite-time controller.
     python -m experiments.tune_baselines --out results/tuning
 
 Objective: the RMS position error over [5, 20] s, among candidates that settle into 0.1 m, do
-not diverge and do not chatter: their moment activity (mean |change of u2..u4| per period
-after 5 s) is at most CHATTER_FACTOR times the finite-time controller's on the same run, so a
-baseline cannot win by working the actuators a hundred times harder.
+not diverge and do not chatter: their moment activity (mean |change of the applied u2..u4|
+per period over the whole run) is at most CHATTER_FACTOR times the finite-time controller's,
+so a baseline cannot win by working the actuators much harder (bang-bang transients count).
 Ties go to the shorter settling time. The winners are what gains.toml ships.
 
 PID: each loop has its closed-loop poles at -w (triple): kd = 3 w, kp = 3 w^2, ki = w^3.

@@ -154,12 +154,12 @@ class SMCAxes:
 
 def _smc_pos() -> SMCAxes:
     # tuned (experiments/tune_baselines.py)
-    return SMCAxes(lam=(6.0,) * 3, k_lin=(5.0,) * 3, k_sw=(5.0,) * 3, phi=(0.1,) * 3)
+    return SMCAxes(lam=(6.0,) * 3, k_lin=(8.0,) * 3, k_sw=(1.5,) * 3, phi=(0.05,) * 3)
 
 
 def _smc_att() -> SMCAxes:
     # tuned
-    return SMCAxes(lam=(20.0,) * 3, k_lin=(20.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
+    return SMCAxes(lam=(30.0,) * 3, k_lin=(20.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
 
 
 @dataclass(frozen=True)
