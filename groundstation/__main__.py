@@ -1,0 +1,5 @@
+"""`python -m groundstation` = `gs`."""
+
+from groundstation.cli import main
+
+main()

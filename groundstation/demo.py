@@ -1,0 +1,197 @@
+"""`gs sitl` (the launcher's foreground loop) and `gs demo` (the one-command demo).
+
+The demo: start the SIL stack on free loopback ports, record, arm, take off to 8 m, fly the
+paper's trajectory from that hover (it descends 6 m in 20 s), then a second trajectory
+(circle by default), land, stop everything, plot, and print a results table and the run
+folder. Every step has a deadline; any failure stops both processes and exits 1.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from groundstation import commands
+from groundstation.link import GsError, NoVehicle, VehicleLink
+from groundstation.record import Recorder, TelemetrySubscriber
+from groundstation.sitl import Sitl, SitlConfig
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_healthy(cfg: SitlConfig, timeout_s: float, sub: TelemetrySubscriber | None = None):
+    """Until the autopilot's zenoh status says the estimator is healthy (arming possible)."""
+    own = sub is None
+    if own:
+        try:
+            sub = TelemetrySubscriber(cfg.sysid, connect=[cfg.zenoh_endpoint])
+        except Exception as e:
+            raise GsError(f"cannot open zenoh session: {e}") from None
+    try:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            for _, doc in sub.query(f"quadsil/{cfg.sysid}/status", 1.0):
+                if doc.get("estimator_healthy"):
+                    return doc
+            time.sleep(0.2)
+    finally:
+        if own:
+            sub.close()
+    raise GsError(f"estimator not healthy within {timeout_s:g} s")
+
+
+def _ready(sitl: Sitl, timeout_s: float, link: VehicleLink | None = None) -> None:
+    """A heartbeat on the GCS port, then a healthy estimator; a dead child fails at once."""
+    cfg = sitl.cfg
+    own = link is None
+    lk = link or VehicleLink(cfg.gcs_listen_url, cfg.sysid, timeout_s, fallback=False)
+    try:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            dead = sitl.dead()
+            if dead is not None:
+                raise GsError(f"{dead.name} exited with {dead.p.returncode}:\n{dead.tail()}")
+            if lk.recv("HEARTBEAT", 0.5) is not None:
+                break
+        else:
+            raise NoVehicle(f"no heartbeat from the autopilot within {timeout_s:g} s")
+    finally:
+        if own:
+            lk.close()
+    wait_healthy(cfg, max(1.0, end - time.monotonic()))
+
+
+def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, console: Console):
+    with Sitl(cfg) as sitl:
+        console.print(
+            f"starting simplant + autopilot ({'lockstep' if cfg.lockstep else 'real time'}), "
+            f"logs in {cfg.log_dir}"
+        )
+        _ready(sitl, ready_timeout_s)
+        t = Table(title="SIL stack ready", show_header=False)
+        for k, v in sitl.endpoints().items():
+            t.add_row(k, v)
+        console.print(t)
+        console.print("Ctrl-C stops both processes.")
+        end = math.inf if duration_s is None else time.monotonic() + duration_s
+        try:
+            while time.monotonic() < end:
+                dead = sitl.dead()
+                if dead is not None:
+                    raise GsError(f"{dead.name} exited with {dead.p.returncode}:\n{dead.tail()}")
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        codes = sitl.stop()
+    console.print(f"stopped: {codes}")
+    return codes
+
+
+@dataclass
+class DemoConfig:
+    out_dir: Path = field(default_factory=lambda: Path("runs/demo"))
+    second: str = "circle"
+    takeoff_alt_m: float = 8.0
+    realtime: bool = False
+    scenario: str = "hover"
+    seed: int = 1
+
+
+def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict:
+    from groundstation import plot as plot_mod
+
+    out = cfg.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    scfg = SitlConfig(
+        lockstep=not cfg.realtime,
+        scenario=cfg.scenario,
+        seed=cfg.seed,
+        plant_port=free_port(),
+        gcs_port=free_port(),
+        api_port=None,
+        gcs_bind_port=free_port(),
+        api_bind_port=free_port(),
+        zenoh_port=free_port(socket.SOCK_STREAM),
+        log_dir=out / "logs",
+    )
+    rec = Recorder(out / "flight")
+    steps: list[dict] = []
+    t_start = time.monotonic()
+
+    def step(name: str) -> None:
+        steps.append({"step": name, "wall_s": round(time.monotonic() - t_start, 2)})
+        console.print(f"[bold cyan]demo:[/] {name}")
+
+    sitl = Sitl(scfg)
+    lk = sub = None
+    try:
+        step("starting simplant + autopilot")
+        sitl.start()
+        lk = VehicleLink(scfg.gcs_listen_url, scfg.sysid, timeout_s, fallback=False, quiet=True)
+        lk.listeners.append(rec.on_mavlink)
+        try:
+            sub = TelemetrySubscriber(scfg.sysid, connect=[scfg.zenoh_endpoint],
+                                      callback=rec.on_sample)  # fmt: skip
+        except Exception as e:
+            raise GsError(f"cannot open zenoh session: {e}") from None
+        _ready(sitl, timeout_s, lk)
+        step("arming")
+        commands.arm(lk, wait_s=timeout_s)
+        step(f"taking off to {cfg.takeoff_alt_m:g} m")
+        commands.takeoff(lk, cfg.takeoff_alt_m)
+        commands.wait_mode(lk, "AUTO.TAKEOFF", 5.0)
+        commands.wait_mode(lk, "AUTO.LOITER", 120.0)
+        lk.drain(2.0)  # settle in the hover: the paper trajectory starts from rest
+        for name in ("paper", cfg.second):
+            step(f"trajectory {name}")
+            commands.start_trajectory(lk, commands.TrajectoryRequest(name))
+            last = [-1]
+
+            def show(p: float, last=last, name=name) -> None:
+                if int(p * 10) > last[0]:
+                    last[0] = int(p * 10)
+                    console.print(f"  {name}: {p:4.0%}")
+
+            commands.wait_trajectory(lk, 300.0, show)
+            lk.drain(1.0)
+        step("landing")
+        commands.land(lk)
+        commands.wait_disarmed(lk, 120.0)
+        step("landed and disarmed")
+    finally:
+        if sub is not None:
+            sub.close()
+        if lk is not None:
+            lk.close()
+        codes = sitl.stop()
+        rec.close()
+    step("plotting")
+    res = plot_mod.plot_log(out / "flight.telemetry.jsonl", out)
+    summary = {
+        "run_folder": str(out.resolve()),
+        "tlog": str(rec.tlog_path),
+        "telemetry": str(rec.jsonl_path),
+        "figures": [str(p) for p in res.figures],
+        "metrics": str(res.metrics_path),
+        "steps": steps,
+        "exit_codes": codes,
+        "mavlink_messages": rec.messages,
+        "telemetry_samples": rec.samples,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    console.print(plot_mod.metrics_table(res.metrics))
+    console.print(f"run folder: {out.resolve()}")
+    for p in res.figures:
+        console.print(f"  {p}")
+    return summary

@@ -1,0 +1,161 @@
+"""Parameter protocol client (MAVLink PARAM_*): list, get, set, save to and load from a file.
+
+Every PARAM_SET is answered by a PARAM_VALUE carrying the value the vehicle now holds; a
+value that differs from the one sent is a rejection (the vehicle echoes the old value).
+Names are at most 16 characters; values are float (MAV_PARAM_TYPE_REAL32).
+File format: QGroundControl's parameter file (`sysid compid NAME VALUE TYPE`, tab separated,
+`#` comments); `NAME = VALUE` and `NAME VALUE` lines are accepted on load too.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from pathlib import Path
+
+from groundstation.link import GsError, NoVehicle, Rejected, UsageError, VehicleLink
+
+MAV_PARAM_TYPE_REAL32 = 9
+PARAM_TIMEOUT_S = 1.0
+PARAM_RETRIES = 3
+
+
+def _name(msg) -> str:
+    n = msg.param_id
+    if isinstance(n, bytes):
+        n = n.decode(errors="replace")
+    return n.rstrip("\x00")
+
+
+def check_name(name: str) -> str:
+    if not name or len(name) > 16 or not name.isascii():
+        raise UsageError(f"parameter name {name!r}: 1..16 ASCII characters")
+    return name
+
+
+def _value(msg) -> float:
+    # Float params travel as float; an integer-typed param (a real PX4) is bytewise-encoded.
+    if msg.param_type in (1, 2, 3, 4, 5, 6) and math.isfinite(msg.param_value):
+        raw = struct.pack("<f", msg.param_value)
+        fmt = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}[msg.param_type]
+        size = struct.calcsize(fmt)
+        return float(struct.unpack(fmt, raw[:size])[0])
+    return float(msg.param_value)
+
+
+def get(link: VehicleLink, name: str) -> float:
+    name = check_name(name)
+    for _ in range(PARAM_RETRIES + 1):
+        link.mav.param_request_read_send(
+            link.target_system, link.target_component, name.encode(), -1
+        )
+        m = link.wait_for(lambda m: _name(m) == name, "PARAM_VALUE", PARAM_TIMEOUT_S)
+        if m is not None:
+            return _value(m)
+    raise GsError(f"no PARAM_VALUE for {name} (unknown parameter, or no vehicle)")
+
+
+def set_(link: VehicleLink, name: str, value: float) -> float:
+    """PARAM_SET and wait for the echo; Rejected if the vehicle kept another value."""
+    name = check_name(name)
+    for _ in range(PARAM_RETRIES + 1):
+        link.mav.param_set_send(
+            link.target_system,
+            link.target_component,
+            name.encode(),
+            float(value),
+            MAV_PARAM_TYPE_REAL32,
+        )
+        m = link.wait_for(lambda m: _name(m) == name, "PARAM_VALUE", PARAM_TIMEOUT_S)
+        if m is None:
+            continue
+        got = _value(m)
+        if not _same(got, value):
+            texts = [t for _, _, t in link.texts[-3:]]
+            why = f" ({'; '.join(texts)})" if texts else ""
+            raise Rejected(f"{name} = {value:g} rejected: vehicle keeps {got:g}{why}")
+        return got
+    raise NoVehicle(f"no PARAM_VALUE echo for {name} after {PARAM_RETRIES + 1} PARAM_SET")
+
+
+def _same(a: float, b: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    # float32 on the wire
+    return abs(a - b) <= 1e-6 * max(1.0, abs(b))
+
+
+def list_all(link: VehicleLink, timeout_s: float | None = None) -> dict[str, float]:
+    """PARAM_REQUEST_LIST; the missing indices are then asked for one by one."""
+    total = timeout_s if timeout_s is not None else max(5.0, link.timeout_s)
+    end = time.monotonic() + total
+    got: dict[int, tuple[str, float]] = {}
+    count: int | None = None
+    link.mav.param_request_list_send(link.target_system, link.target_component)
+    quiet_until = time.monotonic() + PARAM_TIMEOUT_S
+    while time.monotonic() < end:
+        m = link.recv("PARAM_VALUE", min(0.2, end - time.monotonic()))
+        now = time.monotonic()
+        if m is not None:
+            count = m.param_count
+            if 0 <= m.param_index < 65535:
+                got[m.param_index] = (_name(m), _value(m))
+            quiet_until = now + PARAM_TIMEOUT_S
+            if len(got) >= count:
+                break
+            continue
+        if now < quiet_until:
+            continue
+        if count is None:
+            link.mav.param_request_list_send(link.target_system, link.target_component)
+        else:
+            for i in [i for i in range(count) if i not in got][:10]:
+                link.mav.param_request_read_send(link.target_system, link.target_component, b"", i)
+        quiet_until = now + PARAM_TIMEOUT_S
+    if count is None:
+        raise NoVehicle("no PARAM_VALUE answered PARAM_REQUEST_LIST")
+    if len(got) < count:
+        raise GsError(f"parameter list incomplete: {len(got)} of {count} within {total:g} s")
+    return {name: v for _, (name, v) in sorted(got.items())}
+
+
+def save(params: dict[str, float], path: Path, sysid: int = 1, compid: int = 1) -> None:
+    lines = [
+        "# quadsil gs parameter file (QGroundControl format)",
+        "# sysid compid name value type",
+    ]
+    for name, v in sorted(params.items()):
+        lines.append(f"{sysid}\t{compid}\t{name}\t{v:.9g}\t{MAV_PARAM_TYPE_REAL32}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def parse_file(path: Path) -> dict[str, float]:
+    """QGC lines, `NAME = VALUE` or `NAME VALUE`; errors name the file and line."""
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise UsageError(f"{path}: {e.strerror}") from None
+    out: dict[str, float] = {}
+    for i, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.replace("=", " ").split()
+        if len(parts) >= 4:
+            name, val = parts[2], parts[3]
+        elif len(parts) == 2:
+            name, val = parts
+        else:
+            raise UsageError(f"{path}:{i}: expected 'NAME VALUE' or a QGC parameter line")
+        try:
+            v = float(val)
+        except ValueError:
+            raise UsageError(f"{path}:{i}: {name}: {val!r} is not a number") from None
+        out[check_name(name)] = v
+    return out
+
+
+def load(link: VehicleLink, path: Path) -> dict[str, float]:
+    values = parse_file(path)
+    return {name: set_(link, name, v) for name, v in values.items()}

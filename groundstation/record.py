@@ -1,0 +1,170 @@
+"""Flight recording: the MAVLink stream as a .tlog and the zenoh telemetry as JSON lines.
+
+OUT.tlog: pymavlink's/QGroundControl's telemetry log format: for each message an 8-byte
+big-endian wall-clock timestamp in microseconds since the epoch, then the raw MAVLink packet
+(mavlogdump.py OUT.tlog reads it). OUT.telemetry.jsonl: one zenoh sample a line,
+`{"wall_s": ..., "key": "quadsil/1/state", "payload": {...}}`. Both files are flushed at
+least every FLUSH_S, so a kill loses at most the last second.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import queue
+import struct
+import threading
+import time
+from pathlib import Path
+
+from quadsil import wire
+
+FLUSH_S = 0.5
+
+
+def zenoh_config(config_file: str | None = None, connect: list[str] | None = None):
+    """A client-side zenoh config: the file as is, else a loopback peer that connects to the
+    autopilot (quadsil.wire.ZENOH_ENDPOINT), listens nowhere and does not scout."""
+    import zenoh
+
+    if config_file:
+        conf = zenoh.Config.from_file(config_file)
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+        conf.insert_json5("listen/endpoints", "[]")
+    if connect or not config_file:
+        conf.insert_json5("connect/endpoints", json.dumps(connect or [wire.ZENOH_ENDPOINT]))
+    return conf
+
+
+class TelemetrySubscriber:
+    """Subscribes to quadsil/<sysid>/** and hands (key, payload dict) to a callback, or queues
+    them (callback None: read with `get()`). The zenoh callback only parses and enqueues."""
+
+    def __init__(
+        self,
+        sysid: int = 1,
+        config_file: str | None = None,
+        connect: list[str] | None = None,
+        callback=None,
+    ) -> None:
+        import zenoh
+
+        self.session = zenoh.open(zenoh_config(config_file, connect))
+        self.q: queue.Queue = queue.Queue(maxsize=100_000)
+        self.dropped = 0
+        self.count = 0
+        self._cb = callback
+        self.sub = self.session.declare_subscriber(f"{wire.ZENOH_PREFIX}/{sysid}/**", self._on)
+
+    def _on(self, sample) -> None:
+        try:
+            doc = json.loads(sample.payload.to_bytes())
+        except (ValueError, UnicodeDecodeError):
+            return
+        self.count += 1
+        item = (str(sample.key_expr), doc)
+        if self._cb is not None:
+            self._cb(*item)
+            return
+        try:
+            self.q.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def get(self, timeout_s: float = 0.0):
+        try:
+            return self.q.get(timeout=timeout_s) if timeout_s > 0 else self.q.get_nowait()
+        except queue.Empty:
+            return None
+
+    def query(self, selector: str, timeout_s: float = 2.0) -> list[tuple[str, dict]]:
+        out = []
+        for reply in self.session.get(selector, timeout=timeout_s):
+            if reply.ok is not None:
+                with contextlib.suppress(ValueError):
+                    out.append((str(reply.ok.key_expr), json.loads(reply.ok.payload.to_bytes())))
+        return out
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        finally:
+            self.session.close()
+
+
+class Recorder:
+    """Writes OUT.tlog from MAVLink messages (`on_mavlink`, a VehicleLink listener) and
+    OUT.telemetry.jsonl from zenoh samples (`on_sample`, from any thread)."""
+
+    def __init__(self, out: Path) -> None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        self.tlog_path = out.with_name(out.name + ".tlog")
+        self.jsonl_path = out.with_name(out.name + ".telemetry.jsonl")
+        self._tlog = open(self.tlog_path, "wb")  # noqa: SIM115 (closed in close())
+        self._jsonl = open(self.jsonl_path, "w")  # noqa: SIM115
+        self._lock = threading.Lock()
+        self.messages = 0
+        self.samples = 0
+        self._closed = False
+        self._next_flush = time.monotonic() + FLUSH_S
+        # A flusher thread: data reaches the disk even when no message arrives for a while.
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._flusher, daemon=True)
+        self._thread.start()
+
+    def on_mavlink(self, msg) -> None:
+        buf = msg.get_msgbuf()
+        if not buf:
+            return
+        stamp = struct.pack(">Q", int(time.time() * 1e6))
+        with self._lock:
+            if self._closed:
+                return
+            self._tlog.write(stamp + bytes(buf))
+            self.messages += 1
+
+    def on_sample(self, key: str, payload: dict) -> None:
+        line = json.dumps({"wall_s": round(time.time(), 6), "key": key, "payload": payload})
+        with self._lock:
+            if self._closed:
+                return
+            self._jsonl.write(line + "\n")
+            self.samples += 1
+
+    def flush(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self._tlog.flush()
+                self._jsonl.flush()
+
+    def _flusher(self) -> None:
+        while not self._stop.wait(FLUSH_S):
+            self.flush()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._tlog.close()
+            self._jsonl.close()
+
+
+def read_jsonl(path: Path) -> list[tuple[str, dict]]:
+    """(topic, payload) of every line; a torn last line (a killed recorder) is skipped."""
+    out = []
+    with open(path) as f:
+        for line in f:
+            try:
+                d = json.loads(line)
+            except ValueError:
+                continue
+            topic = d.get("key", "").rsplit("/", 1)[-1]
+            out.append((topic, d.get("payload") or {}))
+    return out
