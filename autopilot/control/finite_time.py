@@ -76,6 +76,11 @@ class FiniteTimeController:
         self.filt_phi = CommandFilter(cf.omega_n_radps, cf.zeta)
         self.filt_theta = CommandFilter(cf.omega_n_radps, cf.zeta)
 
+    @property
+    def hover_thrust_n(self) -> float:
+        """m g of the nominal vehicle (N)."""
+        return self.params.vehicle.mass_kg * self.params.vehicle.g_mps2
+
     def reset(self) -> None:
         for part in (self.net1, self.net2, self.obs1, self.obs2, self.aux1, self.aux2):
             part.reset()

@@ -33,6 +33,11 @@ class PIDController:
         self._tilt = math.radians(self.params.limits.tilt_max_deg)
         self.reset()
 
+    @property
+    def hover_thrust_n(self) -> float:
+        """m g of the nominal vehicle (N)."""
+        return self.params.vehicle.mass_kg * self.params.vehicle.g_mps2
+
     def reset(self) -> None:
         self.i_pos = [0.0, 0.0, 0.0]
         self.i_att = [0.0, 0.0, 0.0]

@@ -45,6 +45,11 @@ class SMCController:
         self.att_ref = AttitudeReference(cf.omega_n_radps, cf.zeta)
         self._tilt = math.radians(self.params.limits.tilt_max_deg)
 
+    @property
+    def hover_thrust_n(self) -> float:
+        """m g of the nominal vehicle (N)."""
+        return self.params.vehicle.mass_kg * self.params.vehicle.g_mps2
+
     def reset(self) -> None:
         self.att_ref.reset()
 
