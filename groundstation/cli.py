@@ -602,6 +602,12 @@ def demo(
     ] = "circle",
     takeoff_alt: Annotated[float, typer.Option(help="take-off altitude, m")] = 8.0,
     realtime: Annotated[bool, typer.Option(help="real time instead of lockstep")] = False,
+    scenario: Annotated[
+        str,
+        typer.Option(
+            help="'paper-ground' (the paper's disturbances, ground start) or a simplant scenario"
+        ),
+    ] = "paper-ground",
 ) -> None:
     """The one-command demo: fly the paper's trajectory and a second one in SIL.
 
@@ -612,7 +618,13 @@ def demo(
     from groundstation.demo import DemoConfig, run_demo
 
     o = _opts(ctx)
-    cfg = DemoConfig(out_dir=out_dir, second=second, takeoff_alt_m=takeoff_alt, realtime=realtime)
+    cfg = DemoConfig(
+        out_dir=out_dir,
+        second=second,
+        takeoff_alt_m=takeoff_alt,
+        realtime=realtime,
+        scenario=scenario,
+    )
     try:
         run_demo(cfg, out, timeout_s=max(o.timeout, 60.0))
     except GsError as e:

@@ -98,13 +98,50 @@ def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, 
     return codes
 
 
+# The paper's disturbances and uncertainties (scenarios/paper.toml), but starting at rest on the
+# ground at home with the ground plane on, so the flight can take off, hover and land; the
+# hover scenario's light sensor noise.
+PAPER_GROUND_SCENARIO = """\
+name = "paper-ground"
+description = "gs demo: the paper's D_t, D_tau and uncertainties; ground start at home"
+duration_s = 120.0
+
+[initial]
+position_m = [0.0, 0.0, 0.0]
+
+[ground]
+enabled = true
+
+[uncertainty]
+enabled = true
+k_d = [0.01, 0.01, 0.01]
+k_eta = [0.012, 0.012, 0.012]
+
+[disturbance]
+model = "paper"
+force_amplitude_mps2 = [1.0, 1.0, 1.0]
+torque_amplitude_radps2 = [4.0, 4.0, 4.0]
+omega_radps = 1.0
+phase_rad = 0.0
+
+[sensors]
+accel_noise_mps2 = 0.02
+gyro_noise_radps = 0.002
+mag_noise_gauss = 0.001
+baro_noise_hpa = 0.005
+gps_horizontal_noise_m = 0.1
+gps_vertical_noise_m = 0.15
+gps_velocity_noise_mps = 0.02
+"""
+
+
 @dataclass
 class DemoConfig:
     out_dir: Path = field(default_factory=lambda: Path("runs/demo"))
     second: str = "circle"
     takeoff_alt_m: float = 8.0
     realtime: bool = False
-    scenario: str = "hover"
+    scenario: str = "paper-ground"  # built in (above), or a simplant scenario name / TOML
     seed: int = 1
 
 
@@ -113,9 +150,13 @@ def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict
 
     out = cfg.out_dir
     out.mkdir(parents=True, exist_ok=True)
+    scenario = cfg.scenario
+    if scenario == "paper-ground":
+        scenario = str((out / "scenario.toml").resolve())
+        Path(scenario).write_text(PAPER_GROUND_SCENARIO)
     scfg = SitlConfig(
         lockstep=not cfg.realtime,
-        scenario=cfg.scenario,
+        scenario=scenario,
         seed=cfg.seed,
         plant_port=free_port(),
         gcs_port=free_port(),
@@ -155,6 +196,7 @@ def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict
         lk.drain(2.0)  # settle in the hover: the paper trajectory starts from rest
         for name in ("paper", cfg.second):
             step(f"trajectory {name}")
+            rec.mark(f"trajectory {name}")
             commands.start_trajectory(lk, commands.TrajectoryRequest(name))
             last = [-1]
 

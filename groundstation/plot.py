@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,7 @@ class Flight:
     att_d: Series | None = None  # phi_d, theta_d from the controller internals
     d_t: Series | None = None
     d_tau: Series | None = None
+    events: list[tuple[float, str]] = field(default_factory=list)  # gs/event marks
 
 
 def _series(rows: list[tuple[float, list[float]]]) -> Series | None:
@@ -65,11 +66,14 @@ def _series(rows: list[tuple[float, list[float]]]) -> Series | None:
 def load_flight(jsonl: Path) -> Flight:
     est, tru, eul, rp, ry, uc, ua, ad, dt, dtau = ([] for _ in range(10))
     sources: list[tuple[float, str]] = []
+    events: list[tuple[float, str]] = []
     for topic, d in read_jsonl(jsonl):
         t = d.get("t_s")
         if t is None:
             continue
-        if topic == "state":
+        if topic == "gs_event":
+            events.append((float(t), str(d.get("event", ""))))
+        elif topic == "state":
             e = d.get("estimate") or {}
             est.append((t, _arr(e.get("position_m"), 3)))
             eul.append((t, _arr(e.get("euler_rad"), 3)))
@@ -105,6 +109,7 @@ def load_flight(jsonl: Path) -> Flight:
         att_d=_series(ad),
         d_t=_series(dt),
         d_tau=_series(dtau),
+        events=events,
     )
     f.pos, f.pos_source = (f.truth, "truth") if f.truth is not None else (f.est, "estimate")
     return f
@@ -164,7 +169,13 @@ def tracking_error(f: Flight) -> Series | None:
     return Series(t, f.pos.y[keep] - ref)
 
 
+GENERIC_SOURCES = ("AUTO.TRAJECTORY", "AUTO.MISSION", "trajectory", "mission")
+
+
 def segments(f: Flight) -> list[tuple[str, float, float]]:
+    """(name, t0, t1) of each stretch of one reference source. A generic source (a
+    trajectory mode) takes the name of the operator's latest `trajectory NAME` mark before it,
+    when the recording has one (`gs demo` writes them)."""
     if not f.ref_source or f.ref_pos is None:
         return []
     out = []
@@ -172,8 +183,15 @@ def segments(f: Flight) -> list[tuple[str, float, float]]:
     for i, (t0, name) in enumerate(f.ref_source):
         t1 = f.ref_source[i + 1][0] if i + 1 < len(f.ref_source) else t_end
         if t1 > t0:
-            out.append((name, float(t0), float(t1)))
+            out.append((_segment_name(f.events, name, t0), float(t0), float(t1)))
     return out
+
+
+def _segment_name(events: list[tuple[float, str]], name: str, t0: float) -> str:
+    if name not in GENERIC_SOURCES:
+        return name
+    marks = [e for t, e in events if t <= t0 + 0.5 and e.startswith("trajectory ")]
+    return marks[-1].split(" ", 1)[1] if marks else name
 
 
 def _metrics_window(f: Flight, err: Series | None, t0: float, t1: float) -> dict:
@@ -219,21 +237,26 @@ def compute_metrics(f: Flight) -> dict:
     return out
 
 
-def metrics_table(metrics: dict):
+def _short(name: str) -> str:
+    return name.removeprefix("AUTO.").lower()
+
+
+def metrics_table(metrics: dict, min_s: float = 3.0):
+    """The flight and its segments of at least min_s (all of them are in the JSON)."""
     from rich.table import Table
 
-    t = Table(title=f"tracking metrics (error of the {metrics.get('position_source')} position)")
-    for c in ("segment", "duration s", "RMSE x y z (m)", "RMS |e| m", "max |e| m", "sat. u1..u4"):
-        t.add_column(c, justify="right")
-    rows = [("flight", metrics["flight"])] + [(s["source"], s) for s in metrics["segments"]]
-    for name, m in rows:
+    t = Table(title=f"tracking error of the {metrics.get('position_source')} position, m")
+    for c in ("segment", "T s", "RMSE x y z", "RMS|e|", "max|e|", "sat% u1-u4"):
+        t.add_column(c, justify="right", no_wrap=True)
+    segs = [(s["source"], s) for s in metrics["segments"] if s.get("duration_s", 0) >= min_s]
+    for name, m in [("flight", metrics["flight"]), *segs]:
         t.add_row(
-            name,
+            _short(name),
             f"{m.get('duration_s', 0):.1f}",
             " ".join(f"{v:.3f}" for v in m.get("rmse_m", [])) or "-",
             f"{m['rms_norm_m']:.3f}" if "rms_norm_m" in m else "-",
             f"{m['max_norm_m']:.3f}" if "max_norm_m" in m else "-",
-            " ".join(f"{100 * v:.0f}%" for v in m.get("saturated_fraction", [])) or "-",
+            " ".join(f"{100 * v:.0f}" for v in m.get("saturated_fraction", [])) or "-",
         )
     return t
 
@@ -241,11 +264,28 @@ def metrics_table(metrics: dict):
 # --- figures ------------------------------------------------------------------------------
 def _shade(ax, segs: list[tuple[str, float, float]], label: bool = False) -> None:
     colours = ["#f2f2f2", "#e0ecf8"]
+    span = (segs[-1][2] - segs[0][1]) if segs else 1.0
     for i, (name, a, b) in enumerate(segs):
         ax.axvspan(a, b, color=colours[i % 2], zorder=0, lw=0)
-        if label:
-            ax.text((a + b) / 2, 1.0, name, transform=ax.get_xaxis_transform(), ha="center",
+        if label and (b - a) > 0.08 * span:  # short stretches stay unlabelled
+            ax.text((a + b) / 2, 1.0, _short(name), transform=ax.get_xaxis_transform(), ha="center",
                     va="bottom", fontsize=7, color="0.35")  # fmt: skip
+
+
+def _robust_ylim(ax, *arrays: np.ndarray) -> None:
+    """Zoom on the bulk of the data when a few samples (ground contact at touch-down, the
+    first transient) would flatten everything else; the metrics still count them."""
+    v = np.concatenate([np.ravel(a) for a in arrays if a is not None and np.size(a)])
+    v = v[np.isfinite(v)]
+    if v.size < 10:
+        return
+    lo, hi = np.percentile(v, [0.5, 99.5])
+    full = v.max() - v.min()
+    if full > 3.0 * max(hi - lo, 1e-9):
+        pad = 0.25 * max(hi - lo, 1e-3)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.text(0.005, 0.02, "y zoomed on 99 % of samples", transform=ax.transAxes,
+                fontsize=6, color="0.4")  # fmt: skip
 
 
 def plot_log(log: Path, out_dir: Path | None = None) -> PlotResult:
@@ -333,8 +373,10 @@ def plot_log(log: Path, out_dir: Path | None = None) -> PlotResult:
             _shade(ax, segs, label=i == 0)
             if f.u_cmd is not None:
                 uc = np.clip(f.u_cmd.y[:, i], -30, 30)  # keep a wild transient on the page
-                ax.plot(f.u_cmd.t, uc, "0.6", lw=0.8, label="commanded")
+                ax.plot(f.u_cmd.t, uc, "0.6", lw=0.8, label="commanded (clipped at 30)")
             ax.plot(f.u_app.t, f.u_app.y[:, i], "C0", lw=1.0, label="applied")
+            if i > 0 and f.u_cmd is not None:
+                _robust_ylim(ax, f.u_cmd.y[:, i], np.array([-9.0, 9.0]))
             if i == 0:
                 ax.axhline(wire.THRUST_MAX_N, color="r", ls=":", lw=1.0, label="9 N limit")
                 ax.axhline(0.0, color="r", ls=":", lw=1.0)
@@ -357,6 +399,7 @@ def plot_log(log: Path, out_dir: Path | None = None) -> PlotResult:
             if s is not None:
                 for i in range(3):
                     ax.plot(s.t, s.y[:, i], lw=1.0, label="xyz"[i])
+                _robust_ylim(ax, s.y)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
             ax.legend(loc="upper right", fontsize=8)

@@ -20,6 +20,7 @@ from pathlib import Path
 from quadsil import wire
 
 FLUSH_S = 0.5
+EVENT_KEY = "gs/event"
 
 
 def zenoh_config(config_file: str | None = None, connect: list[str] | None = None):
@@ -109,6 +110,7 @@ class Recorder:
         self._lock = threading.Lock()
         self.messages = 0
         self.samples = 0
+        self.last_t_s: float | None = None  # the autopilot clock of the newest sample
         self._closed = False
         self._next_flush = time.monotonic() + FLUSH_S
         # A flusher thread: data reaches the disk even when no message arrives for a while.
@@ -129,11 +131,23 @@ class Recorder:
 
     def on_sample(self, key: str, payload: dict) -> None:
         line = json.dumps({"wall_s": round(time.time(), 6), "key": key, "payload": payload})
+        t = payload.get("t_s")
         with self._lock:
+            if isinstance(t, (int, float)):
+                self.last_t_s = float(t)
             if self._closed:
                 return
             self._jsonl.write(line + "\n")
             self.samples += 1
+
+    def mark(self, event: str) -> None:
+        """An operator event (`gs/event`, e.g. "trajectory paper") at the autopilot clock of
+        the newest sample; `gs plot` names the flight's segments with them."""
+        payload = {"event": event, "t_s": self.last_t_s}
+        line = json.dumps({"wall_s": round(time.time(), 6), "key": EVENT_KEY, "payload": payload})
+        with self._lock:
+            if not self._closed:
+                self._jsonl.write(line + "\n")
 
     def flush(self) -> None:
         with self._lock:
@@ -165,6 +179,7 @@ def read_jsonl(path: Path) -> list[tuple[str, dict]]:
                 d = json.loads(line)
             except ValueError:
                 continue
-            topic = d.get("key", "").rsplit("/", 1)[-1]
+            key = d.get("key", "")
+            topic = "gs_event" if key == EVENT_KEY else key.rsplit("/", 1)[-1]
             out.append((topic, d.get("payload") or {}))
     return out
