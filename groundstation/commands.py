@@ -79,7 +79,9 @@ def _wait_armed(link: VehicleLink, armed: bool, timeout_s: float = 3.0) -> None:
 
 def home(link: VehicleLink, timeout_s: float = 3.0) -> GeoOrigin:
     """Home from HOME_POSITION (the cached one, else requested with REQUEST_MESSAGE)."""
-    m = link.last.get("HOME_POSITION") or link.recv("HOME_POSITION", 1.2)
+    m = link.last.get("HOME_POSITION")
+    if m is None:
+        m = link.recv("HOME_POSITION", 1.2)  # PX4 streams it at 0.5 Hz
     if m is None:
         m = link.request_message(MSG_ID_HOME_POSITION, "HOME_POSITION", timeout_s)
     if m is None:
