@@ -231,8 +231,13 @@ def mode(
 ) -> None:
     """Set the flight mode (MAV_CMD_DO_SET_MODE, PX4 encoding)."""
     from groundstation import commands
+    from quadsil import px4modes
 
-    with_link(ctx, lambda lk: (commands.set_mode(lk, name), out.print(f"mode {name}")))
+    try:
+        px4 = px4modes.lookup(name)
+    except KeyError as e:
+        raise fail(UsageError(str(e.args[0]))) from None
+    with_link(ctx, lambda lk: (commands.set_mode(lk, px4.name), out.print(f"mode {px4.name}")))
 
 
 @app.command()

@@ -77,16 +77,22 @@ def _wait_armed(link: VehicleLink, armed: bool, timeout_s: float = 3.0) -> None:
         )
 
 
-def home(link: VehicleLink, timeout_s: float = 3.0) -> GeoOrigin:
-    """Home from HOME_POSITION (the cached one, else requested with REQUEST_MESSAGE)."""
+def home(link: VehicleLink, timeout_s: float = 1.5) -> GeoOrigin:
+    """Home from HOME_POSITION (cached, else asked for with REQUEST_MESSAGE). A vehicle that
+    sends none: the local frame's origin, from GLOBAL_POSITION_INT and LOCAL_POSITION_NED
+    of the same moment (PX4's LOCAL_POSITION_NED is relative to that origin)."""
     m = link.last.get("HOME_POSITION")
     if m is None:
-        m = link.recv("HOME_POSITION", 1.2)  # PX4 streams it at 0.5 Hz
-    if m is None:
         m = link.request_message(MSG_ID_HOME_POSITION, "HOME_POSITION", timeout_s)
-    if m is None:
+    if m is not None:
+        return GeoOrigin(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+    gp = link.last.get("GLOBAL_POSITION_INT") or link.recv("GLOBAL_POSITION_INT", 1.0)
+    lp = link.recv("LOCAL_POSITION_NED", 1.0)
+    if gp is None or lp is None:
         raise GsError("vehicle sent no HOME_POSITION: cannot convert positions from home")
-    return GeoOrigin(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+    here = GeoOrigin(gp.lat * 1e-7, gp.lon * 1e-7, gp.alt * 1e-3)
+    lat, lon, alt = here.ned_to_geodetic(-lp.x, -lp.y, -lp.z)
+    return GeoOrigin(lat, lon, alt)
 
 
 def takeoff(link: VehicleLink, alt_m: float | None):
