@@ -23,7 +23,7 @@ test: $(STAMP)
 	MAVLINK20=1 $(PY) -m pytest -q
 
 demo: $(STAMP)
-	MAVLINK20=1 $(PY) -m experiments.demo
+	MAVLINK20=1 $(VENV)/bin/gs demo --out runs/demo
 
 paper: $(STAMP)
 	MAVLINK20=1 $(PY) -m experiments.paper --out results/paper
