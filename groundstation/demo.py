@@ -203,7 +203,7 @@ def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict
             def show(p: float, last=last, name=name) -> None:
                 if int(p * 10) > last[0]:
                     last[0] = int(p * 10)
-                    console.print(f"  {name}: {p:4.0%}")
+                    console.print(f"  {name}: {int(p * 100):3d} %")
 
             commands.wait_trajectory(lk, 300.0, show)
             lk.drain(1.0)

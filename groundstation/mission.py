@@ -165,7 +165,7 @@ def upload(link: VehicleLink, items: list[Item]) -> None:
     link.mav.mission_count_send(link.target_system, link.target_component, n, 0)
     last_sent: tuple[str, int] = ("count", -1)
     tries = 0
-    deadline = time.monotonic() + max(link.timeout_s, ITEM_TIMEOUT_S * (RETRIES + 1))
+    deadline = time.monotonic() + link.timeout_s  # --timeout bounds the whole transfer
     types = ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"]
     while time.monotonic() < deadline:
         m = link.recv(types, ITEM_TIMEOUT_S)
@@ -192,13 +192,25 @@ def upload(link: VehicleLink, items: list[Item]) -> None:
         items[seq].send(link, seq)
         last_sent = ("item", seq)
         tries = 0
-    raise NoVehicle(f"mission upload: the vehicle stopped answering (after {last_sent})")
+    after = "MISSION_COUNT" if last_sent[0] == "count" else f"item {last_sent[1]} of {n}"
+    raise NoVehicle(
+        f"mission upload: no answer after {after} (does the vehicle speak the mission protocol?)"
+    )
+
+
+def _attempts(link: VehicleLink):
+    """RETRIES + 1 attempts, fewer if --timeout runs out first."""
+    end = time.monotonic() + link.timeout_s
+    for i in range(RETRIES + 1):
+        if i and time.monotonic() >= end:
+            return
+        yield i
 
 
 def download(link: VehicleLink) -> list[Item]:
     tgt = (link.target_system, link.target_component)
     count = None
-    for _ in range(RETRIES + 1):
+    for _ in _attempts(link):
         link.mav.mission_request_list_send(*tgt, 0)
         m = link.recv("MISSION_COUNT", ITEM_TIMEOUT_S)
         if m is not None:
@@ -208,7 +220,7 @@ def download(link: VehicleLink) -> list[Item]:
         raise NoVehicle("mission download: no MISSION_COUNT")
     items: list[Item] = []
     for seq in range(count):
-        for _ in range(RETRIES + 1):
+        for _ in _attempts(link):
             link.mav.mission_request_int_send(*tgt, seq, 0)
             m = link.wait_for(lambda m, s=seq: m.seq == s, "MISSION_ITEM_INT", ITEM_TIMEOUT_S)
             if m is not None:
@@ -231,7 +243,7 @@ def download(link: VehicleLink) -> list[Item]:
 
 
 def clear(link: VehicleLink) -> None:
-    for _ in range(RETRIES + 1):
+    for _ in _attempts(link):
         link.mav.mission_clear_all_send(link.target_system, link.target_component, 0)
         m = link.recv("MISSION_ACK", ITEM_TIMEOUT_S)
         if m is not None:

@@ -44,9 +44,18 @@ def _value(msg) -> float:
     return float(msg.param_value)
 
 
+def _attempts(link: VehicleLink):
+    """PARAM_RETRIES + 1 attempts, fewer if --timeout runs out first."""
+    end = time.monotonic() + link.timeout_s
+    for i in range(PARAM_RETRIES + 1):
+        if i and time.monotonic() >= end:
+            return
+        yield i
+
+
 def get(link: VehicleLink, name: str) -> float:
     name = check_name(name)
-    for _ in range(PARAM_RETRIES + 1):
+    for _ in _attempts(link):
         link.mav.param_request_read_send(
             link.target_system, link.target_component, name.encode(), -1
         )
@@ -59,7 +68,7 @@ def get(link: VehicleLink, name: str) -> float:
 def set_(link: VehicleLink, name: str, value: float) -> float:
     """PARAM_SET and wait for the echo; Rejected if the vehicle kept another value."""
     name = check_name(name)
-    for _ in range(PARAM_RETRIES + 1):
+    for _ in _attempts(link):
         link.mav.param_set_send(
             link.target_system,
             link.target_component,

@@ -145,8 +145,43 @@ def test_goto_north_east_up(stack) -> None:
     stack.wait(lambda: math.dist(stack.truth_enu(), target) < 0.25, 30, f"ENU {target}")
 
 
+def test_offboard_setpoints_from_stdin(stack) -> None:
+    env = dict(os.environ, MAVLINK20="1")
+    r = subprocess.run(
+        [sys.executable, "-m", "groundstation", "--link", stack.link, "offboard", "-",
+         "--hold", "1.5"],
+        input="1 0 3\n1 -1 3.5  # north east up\n",
+        capture_output=True, text=True, timeout=60, cwd=ROOT, env=env,
+    )  # fmt: skip
+    skip_if_unsupported(r)
+    assert r.returncode == 0, r.stderr
+    assert "setpoint 2/2" in r.stdout
+    target = (-1.0, 1.0, 3.5)  # N 1, E -1, U 3.5 in ENU
+    stack.wait(lambda: math.dist(stack.truth_enu(), target) < 0.3, 20, f"ENU {target}")
+    assert stack.get("status").get("mode") in ("hold", "AUTO.LOITER")  # gs put it back
+
+
+def test_mission_upload_and_download(stack, tmp_path) -> None:
+    wp = tmp_path / "wp.txt"
+    wp.write_text("0 0 3\n3 0 3\n3 3 4 90\n")
+    r = gs("mission", "upload", str(wp), link=stack.link, gtimeout=3)
+    if r.returncode != 0 and "mission protocol" in r.stderr:
+        pytest.skip("autopilot has no mission protocol yet")
+    assert r.returncode == 0, r.stderr
+    back = tmp_path / "back.wpl"
+    r = gs("mission", "download", str(back), link=stack.link)
+    assert r.returncode == 0, r.stderr
+    rows = back.read_text().splitlines()
+    assert rows[0] == "QGC WPL 110" and len(rows) == 4
+    assert float(rows[3].split("\t")[10]) == pytest.approx(stack_home_alt(stack) + 4.0, abs=0.05)
+
+
+def stack_home_alt(stack) -> float:
+    return 488.0  # the hover scenario's home, PX4 SITL's
+
+
 def test_param_set_and_get(stack) -> None:
-    r = gs("param", "set", "MIS_TAKEOFF_ALT", "4.5", link=stack.link)
+    r = gs("param", "set", "MIS_TAKEOFF_ALT", "4.5", link=stack.link, gtimeout=3)
     if r.returncode != 0 and "no PARAM_VALUE" in r.stderr:
         pytest.skip("autopilot has no parameter protocol yet")
     assert r.returncode == 0, r.stderr
@@ -165,7 +200,8 @@ def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        time.sleep(2.0)
+        tlog = Path(str(out) + ".tlog")
+        stack.wait(lambda: tlog.exists() and tlog.stat().st_size > 0, 15, "the recorder")
         # The recorder holds the GCS port: this gs talks to the autopilot's own GCS port.
         link2 = None
         if "--gcs-bind" in autopilot_flags(sys.executable):
