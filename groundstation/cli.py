@@ -448,7 +448,10 @@ def param_list(
 
 
 @param_app.command("get")
-def param_get(ctx: typer.Context, name: str) -> None:
+def param_get(
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="parameter name, e.g. MIS_TAKEOFF_ALT")],
+) -> None:
     """Print one parameter's value."""
     from groundstation import params
 
@@ -456,7 +459,11 @@ def param_get(ctx: typer.Context, name: str) -> None:
 
 
 @param_app.command("set")
-def param_set(ctx: typer.Context, name: str, value: float) -> None:
+def param_set(
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="parameter name (<= 16 characters)")],
+    value: Annotated[float, typer.Argument(help="new value (float)")],
+) -> None:
     """Set a parameter; fails (exit 1) when the vehicle keeps another value."""
     from groundstation import params
 
@@ -464,7 +471,9 @@ def param_set(ctx: typer.Context, name: str, value: float) -> None:
 
 
 @param_app.command("save")
-def param_save(ctx: typer.Context, file: Path) -> None:
+def param_save(
+    ctx: typer.Context, file: Annotated[Path, typer.Argument(help="file to write")]
+) -> None:
     """Save all parameters to FILE (QGroundControl format)."""
     from groundstation import params
 
@@ -477,7 +486,9 @@ def param_save(ctx: typer.Context, file: Path) -> None:
 
 
 @param_app.command("load")
-def param_load(ctx: typer.Context, file: Path) -> None:
+def param_load(
+    ctx: typer.Context, file: Annotated[Path, typer.Argument(help="parameter file to apply")]
+) -> None:
     """Set every parameter in FILE (QGC format or 'NAME VALUE' lines)."""
     from groundstation import params
 
@@ -496,7 +507,7 @@ def record(
         Path, typer.Argument(metavar="OUT", help="writes OUT.tlog and OUT.telemetry.jsonl")
     ],
     duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
-    no_zenoh: Annotated[bool, typer.Option(help="MAVLink only")] = False,
+    zenoh: Annotated[bool, typer.Option(help="also record the zenoh telemetry")] = True,
 ) -> None:
     """Record the flight: OUT.tlog (MAVLink) and OUT.telemetry.jsonl (zenoh).
 
@@ -506,7 +517,7 @@ def record(
 
     o = _opts(ctx)
     try:
-        n = run_record(o, out_prefix, duration, zenoh=not no_zenoh, console=err)
+        n = run_record(o, out_prefix, duration, zenoh=zenoh, console=err)
     except GsError as e:
         raise fail(e) from None
     out.print(f"recorded {n[0]} MAVLink messages, {n[1]} telemetry samples to {out_prefix}.*")
@@ -563,7 +574,11 @@ def sitl(
     ] = 14550,
     api_port: Annotated[int, typer.Option(help="MAVSDK API port, 0 = none")] = 14540,
     vehicle_gcs_port: Annotated[
-        int, typer.Option(help="the autopilot's own GCS port (2nd gs) [default: 18570+sysid-1]")
+        int,
+        typer.Option(
+            help="the autopilot's own GCS port (2nd gs) [default: 18570+sysid-1]",
+            show_default=False,
+        ),
     ] = 0,
     zenoh_port: Annotated[int, typer.Option(help="autopilot's zenoh TCP port")] = 7447,
     log_dir: Annotated[Path, typer.Option(help="child process logs")] = Path("runs/sitl"),
