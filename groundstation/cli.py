@@ -136,7 +136,7 @@ def status(
         t.add_row("position N E U (m)", _vec(s.position_neu_m))
         t.add_row("velocity N E U (m/s)", _vec(s.velocity_neu_mps))
         t.add_row("roll pitch yaw (deg)", _vec(s.attitude_deg, 1))
-        t.add_row("health", json.dumps(s.battery) if s.battery else "no SYS_STATUS")
+        t.add_row("health", _health(s.battery))
         t.add_row(
             "link",
             f"{s.link['url']}  {s.link['messages_per_s']} msg/s  loss {s.link['loss_pct']} %",
@@ -146,6 +146,22 @@ def status(
         out.print(t)
 
     with_link(ctx, run)
+
+
+def _health(h: dict | None) -> str:
+    if not h:
+        return "no SYS_STATUS"
+    parts = []
+    if h.get("voltage_v") is not None:
+        parts.append(f"battery {h['voltage_v']:.1f} V")
+    if h.get("remaining_pct") is not None:
+        parts.append(f"{h['remaining_pct']} %")
+    if "prearm_ok" in h:
+        parts.append("pre-arm ok" if h["prearm_ok"] else "[yellow]pre-arm failing[/]")
+    bad = h.get("unhealthy") or []
+    parts.append(f"[red]unhealthy: {', '.join(bad)}[/]" if bad else "sensors ok")
+    parts.append(f"load {h['load_pct']:.0f} %")
+    return ", ".join(parts)
 
 
 def _vec(v, digits: int = 2) -> str:

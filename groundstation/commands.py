@@ -228,6 +228,34 @@ def wait_disarmed(link: VehicleLink, timeout_s: float):
     return hb
 
 
+MAV_SYS_STATUS_PREARM_CHECK = 1 << 28
+
+
+def _sensor_name(bit: int) -> str:
+    from pymavlink.dialects.v20 import common
+
+    e = common.enums["MAV_SYS_STATUS_SENSOR"].get(bit)
+    name = e.name if e is not None else f"bit{bit.bit_length() - 1}"
+    return name.removeprefix("MAV_SYS_STATUS_").removeprefix("SENSOR_").lower()
+
+
+def sys_health(m) -> dict:
+    """SYS_STATUS -> battery, load, the pre-arm check and the unhealthy subsystems (those
+    present and enabled whose health bit is clear)."""
+    present, enabled = m.onboard_control_sensors_present, m.onboard_control_sensors_enabled
+    health = m.onboard_control_sensors_health
+    bad = present & enabled & ~health & ~MAV_SYS_STATUS_PREARM_CHECK
+    out = {
+        "voltage_v": m.voltage_battery / 1000.0 if m.voltage_battery != 65535 else None,
+        "remaining_pct": m.battery_remaining if m.battery_remaining >= 0 else None,
+        "load_pct": m.load / 10.0,
+        "unhealthy": [_sensor_name(1 << i) for i in range(32) if bad >> i & 1],
+    }
+    if present & MAV_SYS_STATUS_PREARM_CHECK:
+        out["prearm_ok"] = bool(health & MAV_SYS_STATUS_PREARM_CHECK)
+    return out
+
+
 @dataclass
 class Status:
     sysid: int
@@ -263,14 +291,7 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     attd = None
     if att is not None:
         attd = tuple(math.degrees(a) for a in (att.roll, att.pitch, att.yaw))
-    batt = None
-    if sys_ is not None:
-        batt = {
-            "voltage_v": sys_.voltage_battery / 1000.0 if sys_.voltage_battery != 65535 else None,
-            "remaining_pct": sys_.battery_remaining if sys_.battery_remaining >= 0 else None,
-            "sensors_healthy": f"0x{sys_.onboard_control_sensors_health:08x}",
-            "load_pct": sys_.load / 10.0,
-        }
+    batt = None if sys_ is None else sys_health(sys_)
     dt = max(1e-3, time.monotonic() - t0)
     loss = getattr(link.conn, "mav_loss", 0)
     count = getattr(link.conn, "mav_count", 0)

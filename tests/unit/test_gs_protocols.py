@@ -358,3 +358,15 @@ def test_trajectory_request_params() -> None:
     assert p[4] == 1.0 and math.isnan(p[5]) and p[6] == 8.0
     with pytest.raises(GsError, match="unknown trajectory 'spiral'"):
         commands.TrajectoryRequest("spiral").params()
+
+
+def test_sys_status_health_names_unhealthy_subsystems() -> None:
+    from pymavlink.dialects.v20 import common
+
+    gyro, gps, prearm = 1, 32, 1 << 28
+    msg = common.MAVLink_sys_status_message(
+        gyro | gps | prearm, gyro | gps | prearm, gyro, 120, 16800, -1, 95, 0, 0, 0, 0, 0, 0
+    )
+    h = commands.sys_health(msg)
+    assert h["unhealthy"] == ["gps"] and h["prearm_ok"] is False
+    assert h["voltage_v"] == 16.8 and h["remaining_pct"] == 95 and h["load_pct"] == 12.0
