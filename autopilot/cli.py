@@ -24,6 +24,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", default=wire.DEFAULT_PLANT_CONNECT, help="plant link (HIL)")
     p.add_argument("--gcs", default=wire.DEFAULT_GCS, help="ground-station link")
     p.add_argument("--api", default=wire.DEFAULT_API, help="API link (MAVSDK); 'none' to disable")
+    p.add_argument(
+        "--gcs-bind", default="127.0.0.1:18570", help="local GCS port other clients can talk to"
+    )
+    p.add_argument("--api-bind", default="127.0.0.1:14580", help="local API port")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1..254)")
     p.add_argument("--params", type=Path, help="parameter TOML (loop, flight, estimator...)")
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
@@ -81,6 +85,7 @@ def build(args: argparse.Namespace):
     from autopilot.flight.logic import FlightLogic
     from autopilot.mavlink.gcs import GcsEndpoint
     from autopilot.mavlink.link import Link
+    from autopilot.mavlink.udp_server import UdpServerLink
     from autopilot.params import load_params
     from autopilot.telemetry import NullTelemetry, Telemetry, with_flags
     from autopilot.timing import LoopTiming
@@ -104,11 +109,10 @@ def build(args: argparse.Namespace):
     flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
     plant = Link(args.plant, args.sysid, 1, "plant")
     s = params.streams
+    rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
     gcs = [
-        GcsEndpoint(
-            Link(url, args.sysid, 1, name), s.heartbeat_hz, s.local_position_hz, s.attitude_hz
-        )
-        for name, url in (("gcs", args.gcs), ("api", args.api))
+        GcsEndpoint(UdpServerLink(url, args.sysid, 1, name, _addr(bind)), s.heartbeat_hz, rates)
+        for name, url, bind in (("gcs", args.gcs, args.gcs_bind), ("api", args.api, args.api_bind))
         if url and url.lower() != "none"
     ]
     tcfg = with_flags(params.telemetry, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
@@ -125,8 +129,16 @@ def build(args: argparse.Namespace):
         timing=LoopTiming(params.loop.rate_hz),
         controller_name=ctrl_name,
         truth_factory=truth_factory,
+        sysid=args.sysid,
     )
     return ap, telemetry
+
+
+def _addr(hostport: str) -> tuple[str, int] | None:
+    if not hostport or hostport.lower() == "none":
+        return None
+    host, _, port = hostport.rpartition(":")
+    return (host or "127.0.0.1", int(port))
 
 
 def _rel(base: Path, p: str) -> Path | None:

@@ -20,12 +20,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot import telemetry_schema as schema
-from autopilot.flight.logic import LANDED_IN_AIR, Event, FlightLogic
-from autopilot.mavlink import plant_codec
+from autopilot.flight import offboard
+from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, Event, FlightLogic
+from autopilot.mavlink import plant_codec, streams
 from autopilot.mavlink.gcs import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
     GcsEndpoint,
     Identity,
@@ -33,10 +35,29 @@ from autopilot.mavlink.gcs import (
 from autopilot.mavlink.link import Link
 from autopilot.params import AutopilotParams
 from autopilot.types import ControlOutput, Inputs, VehicleState
+from quadsil import frames, px4modes
 
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_REPOSITION = 192
+MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MAV_CMD_USER_1 = 31010  # quadsil: fly a library trajectory
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+# What we really support (AUTOPILOT_VERSION.capabilities).
+CAPABILITIES = (
+    2  # PARAM_FLOAT
+    | 4  # MISSION_INT
+    | 8  # COMMAND_INT
+    | 128  # SET_POSITION_TARGET_LOCAL_NED
+    | 8192  # MAVLINK2
+)
 ARM_FORCE_MAGIC = 21196
 HIL_SENSOR_RESET = 1 << 31
 
@@ -53,6 +74,9 @@ class Counters:
     nonfinite_outputs: int = 0
     commands: int = 0
     rejected_commands: int = 0
+    duplicate_commands: int = 0
+    setpoints: int = 0
+    rejected_setpoints: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -89,6 +113,20 @@ class Autopilot:
     _next_plant_hb: float = 0.0
     _stop: bool = False
     _truth_seen: bool = False
+    sysid: int = 1
+    home: streams.Home | None = None
+    mission: Any = None  # the mission server (current_seq, count, trajectory_factory)
+    servers: list[Any] | None = None  # PARAM_* / MISSION_* protocol servers: handle(msg, ep)
+    last_gcs_heartbeat_wall: float | None = None
+    _health: Any = None
+    _reference: Any = None
+    _last_gps: Any = None
+    _last_setpoint_wall: float | None = None
+    _last_setpoint_warning: float = 0.0
+    _offboard_lost_wall: float | None = None
+    _recent_commands: dict[tuple[int, int, int], tuple[list[float], int, float]] = field(
+        default_factory=dict
+    )
 
     # --- clock ----------------------------------------------------------------------------
     @property
@@ -138,9 +176,13 @@ class Autopilot:
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         ident = self.identity()
-        state = self.estimator.state()
-        for g in self.gcs:
-            g.streams(now_wall, self.time_boot_ms(), ident, state)
+        if self.gcs:
+            snap = self.snapshot()
+            for g in self.gcs:
+                g.streams(now_wall, ident, snap)
+        for server in self.servers or ():
+            server.tick(now_wall)
+        self._check_offboard(now_wall)
         self._flush_events()
         timeout = self.params.loop.sensor_timeout_s
         if (
@@ -160,7 +202,8 @@ class Autopilot:
         if kind == "HIL_SENSOR":
             self._on_sensor(msg)
         elif kind == "HIL_GPS":
-            self.estimator.on_gps(plant_codec.gps_from_hil_gps(msg))
+            self._last_gps = g = plant_codec.gps_from_hil_gps(msg)
+            self.estimator.on_gps(g)
         elif kind == "HIL_STATE_QUATERNION":
             m = plant_codec.state_from_hil_state_quaternion(msg)
             self.estimator.on_state_quaternion(m)
@@ -219,7 +262,7 @@ class Autopilot:
             self.timing.add("estimator_us", est_us)
             self.timing.tick(t if self.lockstep else t_rx)
         state: VehicleState = self.estimator.state()
-        health = self.estimator.health()
+        health = self._health = self.estimator.health()
         if not health.valid and self.flight.armed:
             self.flight.failsafe_land(f"estimator: {health.reason}")
         self._maybe_autostart(health.valid)
@@ -245,6 +288,7 @@ class Autopilot:
             self._motors_on = True
             self._u_applied = u
             self._last_out = co
+        self._reference = out.reference if out.motors_on else None
         self._publish(t, state, out, health)
         if self.on_tick is not None:
             self.on_tick(self)
@@ -301,69 +345,276 @@ class Autopilot:
         self.plant.mav.hil_actuator_controls_send(usec, controls, mode, flags)
 
     # --- ground-station side --------------------------------------------------------------
+    def snapshot(self) -> streams.Snapshot:
+        health = self._health
+        return streams.Snapshot(
+            time_boot_ms=self.time_boot_ms(),
+            time_usec=int(self._t_s * 1e6),
+            armed=self.flight.armed,
+            mode=self.flight.mode,
+            landed_state=self.flight.landed_state,
+            state=self.estimator.state(),
+            estimate_ok=health.valid if health is not None else False,
+            origin=self.estimator.origin,
+            home=self.home,
+            reference=self._reference,
+            gps=self._last_gps,
+            mission_seq=self.mission.current_seq() if self.mission is not None else 0,
+            mission_total=self.mission.count() if self.mission is not None else 0,
+            traj_progress=self.flight.trajectory_progress(),
+            sensors_ok=self._last_sensor_wall is not None,
+            capabilities=CAPABILITIES,
+        )
+
     def on_gcs_message(self, ep: GcsEndpoint, msg) -> None:
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._on_command(ep, msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_setpoint(ep, msg)
+        elif kind == "HEARTBEAT":
+            if msg.type == 6:  # MAV_TYPE_GCS
+                self.last_gcs_heartbeat_wall = time.monotonic()
+        elif self.servers is not None:
+            for server in self.servers:
+                if server.handle(msg, ep):
+                    break
+
+    def _on_setpoint(self, ep: GcsEndpoint, msg) -> None:
+        if msg.target_system not in (0, self.sysid):
+            return
+        st = self.estimator.state()
+        sp = offboard.decode(
+            int(msg.type_mask),
+            int(msg.coordinate_frame),
+            (msg.x, msg.y, msg.z),
+            (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz),
+            msg.yaw,
+            msg.yaw_rate,
+            st.position_m,
+            st.euler_rad[2],
+        )
+        if isinstance(sp, str):
+            self.counters.rejected_setpoints += 1
+            now = time.monotonic()
+            if now - self._last_setpoint_warning > 2.0:  # one warning, not one per message
+                self._last_setpoint_warning = now
+                ep.statustext(4, f"Offboard setpoint refused: {sp}")
+            return
+        self.counters.setpoints += 1
+        self._last_setpoint_wall = time.monotonic()
+        self.flight.offboard_setpoint(sp)
+
+    def offboard_alive(self, now_wall: float | None = None) -> bool:
+        now = time.monotonic() if now_wall is None else now_wall
+        return self._last_setpoint_wall is not None and now - self._last_setpoint_wall < 0.5
+
+    def _check_offboard(self, now_wall: float) -> None:
+        fs = self.params.failsafe
+        fl = self.flight
+        if (
+            fl.mode == "OFFBOARD"
+            and fl.armed
+            and self._last_setpoint_wall is not None
+            and now_wall - self._last_setpoint_wall > fs.offboard_loss_timeout_s
+        ):
+            fl.hold()
+            fl.events.append(Event(4, "Offboard stream lost: holding position"))
+            self._offboard_lost_wall = now_wall
+        if self._offboard_lost_wall is not None:
+            if fl.mode != "AUTO.LOITER" or not fl.armed:
+                self._offboard_lost_wall = None
+            elif fs.offboard_loss_land_s > 0 and (
+                now_wall - self._offboard_lost_wall > fs.offboard_loss_land_s
+            ):
+                self._offboard_lost_wall = None
+                if fl.land()[0]:
+                    fl.events.append(Event(4, "Offboard stream still lost: landing"))
 
     def _on_command(self, ep: GcsEndpoint, msg) -> None:
-        sysid = self.plant.mav.srcSystem
-        if msg.target_system not in (0, sysid):
+        if msg.target_system not in (0, self.sysid):
             return
         self.counters.commands += 1
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if msg.get_type() == "COMMAND_INT":
             p += [msg.x, msg.y, msg.z]
+            frame = int(msg.frame)
         else:
             p += [msg.param5, msg.param6, msg.param7]
-        handler = {
-            MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
-            MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
-            MAV_CMD_NAV_LAND: self._cmd_land,
-        }.get(cmd)
+            frame = -1
+        # Command protocol: a retransmission (confirmation > 0) of a command we just executed
+        # gets the same answer again, without running the command twice.
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), cmd)
+        now = time.monotonic()
+        if msg.get_type() == "COMMAND_LONG" and msg.confirmation > 0:
+            prev = self._recent_commands.get(key)
+            if prev is not None and prev[0] == p and now - prev[2] < 3.0:
+                self.counters.duplicate_commands += 1
+                ep.ack(msg, cmd, prev[1])
+                return
+        handler = self._handlers.get(cmd)
         if handler is None:
             ep.ack(msg, cmd, MAV_RESULT_UNSUPPORTED)
             self.counters.rejected_commands += 1
             return
         try:
-            ok, why = handler(p)
-        except (ValueError, TypeError) as e:
-            ok, why = False, f"command {cmd} failed: {e}"
-            ep.ack(msg, cmd, MAV_RESULT_FAILED)
-            self._statustext(3, why)
-            return
-        ep.ack(msg, cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED)
-        if not ok:
+            result, why = handler(ep, p, frame)
+        except (ValueError, TypeError, OverflowError) as e:
+            result, why = MAV_RESULT_FAILED, f"command {cmd} failed: {e}"
+        self._recent_commands[key] = (p, result, now)
+        ep.ack(msg, cmd, result)
+        if result != MAV_RESULT_ACCEPTED:
             self.counters.rejected_commands += 1
-            self._statustext(4, why)
+            if why:
+                ep.statustext(4, why)
         self._flush_events()
 
-    def _cmd_arm(self, p: list[float]) -> tuple[bool, str]:
-        force = int(p[1]) == ARM_FORCE_MAGIC if math.isfinite(p[1]) else False
-        if p[0] == 1.0:
-            return self.flight.arm(self.estimator.health().valid, force=force)
-        if p[0] == 0.0:
-            return self.flight.disarm(force=force)
-        return False, f"Arm/disarm denied: param1 {p[0]} is neither 0 nor 1"
+    @property
+    def _handlers(self) -> dict[int, Callable[[GcsEndpoint, list[float], int], tuple[int, str]]]:
+        return {
+            MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            MAV_CMD_NAV_LAND: self._cmd_land,
+            MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_rtl,
+            MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            MAV_CMD_DO_REPOSITION: self._cmd_reposition,
+            MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
+            MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
+            MAV_CMD_MISSION_START: self._cmd_mission_start,
+            MAV_CMD_USER_1: self._cmd_trajectory,
+        }
 
-    def _cmd_takeoff(self, p: list[float]) -> tuple[bool, str]:
+    @staticmethod
+    def _result(ok_why: tuple[bool, str]) -> tuple[int, str]:
+        ok, why = ok_why
+        return (MAV_RESULT_ACCEPTED, "") if ok else (MAV_RESULT_DENIED, why)
+
+    def _cmd_arm(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        force = math.isfinite(p[1]) and int(p[1]) == ARM_FORCE_MAGIC
+        if p[0] == 1.0:
+            ok, why = self.flight.arm(self._health is not None and self._health.valid, force)
+            if ok:
+                self._set_home()
+            return self._result((ok, why))
+        if p[0] == 0.0:
+            return self._result(self.flight.disarm(force=force))
+        return MAV_RESULT_DENIED, f"Arm/disarm denied: param1 {p[0]} is neither 0 nor 1"
+
+    def _cmd_takeoff(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         alt_amsl = p[6]
-        origin = getattr(self.estimator, "origin", None)
-        ground_z = self.estimator.state().position_m[2]
+        # PX4: at least MIS_TAKEOFF_ALT above home (set at arming), or above here if no home.
+        ground_z = self.home.position_m[2] if self.home else self.estimator.state().position_m[2]
         floor = ground_z + self.flight.params.takeoff_alt_m
-        if alt_amsl is None or not math.isfinite(alt_amsl):
-            return self.flight.takeoff(floor)
+        if not math.isfinite(alt_amsl):
+            return self._result(self.flight.takeoff(floor))
+        origin = self.estimator.origin
         if origin is None:
-            return False, "Takeoff denied: no home altitude yet"
+            return MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no home altitude yet"
         z = alt_amsl - origin.alt_m
+        if z > floor + 500.0:
+            return MAV_RESULT_DENIED, f"Takeoff denied: altitude {alt_amsl:.1f} m AMSL absurd"
         if z < floor:
             self.flight.events.append(Event(6, f"Using minimum takeoff altitude: {floor:.2f} m"))
             z = floor
-        return self.flight.takeoff(z)
+        return self._result(self.flight.takeoff(z))
 
-    def _cmd_land(self, p: list[float]) -> tuple[bool, str]:
-        return self.flight.land()
+    def _cmd_land(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        return self._result(self.flight.land())
+
+    def _cmd_rtl(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        if not self.flight.armed or self.flight.landed_state == LANDED_ON_GROUND:
+            return MAV_RESULT_DENIED, "RTL denied: not flying"
+        home = self.home.position_m[:2] if self.home is not None else (0.0, 0.0)
+        self.flight.return_to_launch(home)
+        return MAV_RESULT_ACCEPTED, ""
+
+    def _cmd_set_mode(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        if not (math.isfinite(p[0]) and int(p[0]) & px4modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+            return MAV_RESULT_DENIED, "Mode denied: only custom (PX4) modes are supported"
+        mode = px4modes.from_set_mode(p[1], p[2]) if math.isfinite(p[1] + p[2]) else None
+        if mode is None:
+            return MAV_RESULT_DENIED, f"Mode denied: unknown mode {p[1]:g}/{p[2]:g}"
+        if mode.name == "AUTO.RTL":
+            return self._cmd_rtl(ep, p, frame)
+        mission = self.mission.trajectory_factory() if self.mission is not None else None
+        return self._result(
+            self.flight.set_mode(mode.name, offboard_ready=self.offboard_alive(), mission=mission)
+        )
+
+    def _cmd_reposition(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        origin = self.estimator.origin
+        if origin is None:
+            return MAV_RESULT_TEMPORARILY_REJECTED, "Reposition denied: no position yet"
+        if frame in (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            lat, lon = p[4] * 1e-7, p[5] * 1e-7
+        else:  # COMMAND_LONG: degrees as floats
+            lat, lon = p[4], p[5]
+        alt = p[6]
+        if not all(math.isfinite(v) for v in (lat, lon, alt)) or abs(lat) > 90 or abs(lon) > 180:
+            return MAV_RESULT_DENIED, "Reposition denied: invalid position"
+        if frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+            alt += self.home.alt_m if self.home is not None else origin.alt_m
+        n, e, d = origin.geodetic_to_ned(lat, lon, alt)
+        target = frames.ned_to_enu((n, e, d))
+        if not self._inside_fence(target):
+            return MAV_RESULT_DENIED, "Reposition denied: outside the geofence"
+        yaw = None
+        if math.isfinite(p[3]):
+            yaw = frames.euler_ned_to_internal((0.0, 0.0, p[3]))[2]  # param4: yaw, rad (PX4)
+        return self._result(self.flight.goto(target, yaw))
+
+    def _cmd_message_interval(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            return MAV_RESULT_DENIED, "Message interval denied: non-finite"
+        if ep.set_interval(int(p[0]), p[1]):
+            return MAV_RESULT_ACCEPTED, ""
+        return MAV_RESULT_DENIED, f"Message interval denied: message {int(p[0])} not streamed"
+
+    def _cmd_request_message(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        if not math.isfinite(p[0]):
+            return MAV_RESULT_DENIED, ""
+        if ep.request(int(p[0]), self.snapshot()):
+            return MAV_RESULT_ACCEPTED, ""
+        return MAV_RESULT_DENIED, ""
+
+    def _cmd_capabilities(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        ep.request(streams.MSG_IDS["AUTOPILOT_VERSION"], self.snapshot())
+        return MAV_RESULT_ACCEPTED, ""
+
+    def _cmd_mission_start(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        mission = self.mission.trajectory_factory() if self.mission is not None else None
+        return self._result(self.flight.set_mode("AUTO.MISSION", mission=mission))
+
+    def _cmd_trajectory(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+        """MAV_CMD_USER_1: fly an onboard library trajectory (docs/wire-contract.md)."""
+        try:
+            name, kw = trajectory_request(p)
+        except ValueError as e:
+            return MAV_RESULT_DENIED, f"Trajectory denied: {e}"
+        origin = tuple(p[4:7])
+        return self._result(
+            self.flight.start_trajectory(name, origin_enu=_neu_to_enu(origin), **kw)
+        )
+
+    # --- home, fence ----------------------------------------------------------------------
+    def _set_home(self) -> None:
+        origin = self.estimator.origin
+        st = self.estimator.state()
+        if origin is None:
+            return
+        n, e, d = frames.enu_to_ned(st.position_m)
+        lat, lon, alt = origin.ned_to_geodetic(n, e, d)
+        self.home = streams.Home(st.position_m, st.euler_rad[2], lat, lon, alt)
+
+    def _inside_fence(self, p_enu: tuple[float, float, float]) -> bool:
+        gf = self.params.geofence
+        home = self.home.position_m if self.home is not None else (0.0, 0.0, 0.0)
+        if gf.max_hor_dist_m > 0 and math.dist(p_enu[:2], home[:2]) > gf.max_hor_dist_m:
+            return False
+        return not (gf.max_ver_dist_m > 0 and p_enu[2] - home[2] > gf.max_ver_dist_m)
 
     def _statustext(self, severity: int, text: str) -> None:
         for g in self.gcs:
@@ -374,3 +625,40 @@ class Autopilot:
         while ev:
             e = ev.pop(0)
             self._statustext(e.severity, e.text)
+
+
+# MAV_CMD_USER_1 param1 -> library name; param2/3/4 -> its size/rate/duration keywords.
+TRAJECTORY_IDS = {0: "paper", 1: "circle", 2: "helix", 3: "figure8", 4: "hover"}
+_TRAJ_KW = {
+    "paper": (None, None, "duration_s"),
+    "circle": ("radius_m", "omega_radps", "duration_s"),
+    "helix": ("radius_m", "omega_radps", "duration_s"),
+    "figure8": ("a_m", "omega_radps", "duration_s"),
+    "hover": (None, None, "duration_s"),
+}
+
+
+def trajectory_request(p: list[float]) -> tuple[str, dict[str, float]]:
+    """(library name, keyword arguments) of a MAV_CMD_USER_1; ValueError when malformed."""
+    if not math.isfinite(p[0]) or int(p[0]) not in TRAJECTORY_IDS or p[0] != int(p[0]):
+        raise ValueError(f"unknown trajectory id {p[0]:g} (known: {TRAJECTORY_IDS})")
+    name = TRAJECTORY_IDS[int(p[0])]
+    kw: dict[str, float] = {}
+    for key, value in zip(_TRAJ_KW[name], p[1:4], strict=True):
+        if math.isnan(value):
+            continue  # NaN: the library default
+        if key is None:
+            continue
+        if not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{key} must be a positive number, got {value:g}")
+        kw[key] = float(value)
+    if name == "figure8" and "a_m" in kw:
+        kw["b_m"] = kw["a_m"]
+    if kw.get("duration_s", 0.0) > 3600.0:
+        raise ValueError("duration_s above one hour")
+    return name, kw
+
+
+def _neu_to_enu(neu: tuple[float, ...]) -> tuple[float, float, float]:
+    """(north, east, up) with NaN kept -> ENU, NaN kept: the 'use current position' marker."""
+    return (float(neu[1]), float(neu[0]), float(neu[2]))

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from autopilot.flight.governor import Limits, Segment
+from autopilot.flight.offboard import OffboardFollower, OffboardSetpoint
 from autopilot.params import FlightParams
+from autopilot.trajectory.blend import BlendedStart
 from autopilot.types import Reference, VehicleState
 
 # MAV_LANDED_STATE
@@ -69,6 +71,11 @@ class FlightLogic:
     _state: VehicleState = field(default_factory=VehicleState)
     _was_idle: bool = True
     _u1_last: float = 0.0
+    _offboard: OffboardFollower | None = None
+    _setpoint: OffboardSetpoint | None = None
+    _rtl_home: tuple[float, float] | None = None
+    _pending_takeoff: bool = False
+    mission_progress: Callable[[float], None] | None = None  # called with the trajectory time
 
     @property
     def limits(self) -> Limits:
@@ -93,6 +100,9 @@ class FlightLogic:
         self.armed = True
         self._hold_here()
         self._emit(6, "Armed")
+        if self.mode == "AUTO.TAKEOFF" or self._pending_takeoff:
+            self._pending_takeoff = False
+            self.takeoff(None)
         return True, ""
 
     def disarm(self, force: bool = False) -> tuple[bool, str]:
@@ -128,7 +138,7 @@ class FlightLogic:
         if not self.armed or self.landed_state == LANDED_ON_GROUND:
             return False, "Land denied: not flying"
         self.mode = "AUTO.LAND"
-        self._traj = None
+        self._traj, self._offboard, self._segment = None, None, None
         self._land_ref = self._ref
         self._land_t0 = self._t
         self._land_since = None
@@ -138,7 +148,7 @@ class FlightLogic:
 
     def hold(self) -> tuple[bool, str]:
         self.mode = "AUTO.LOITER"
-        self._traj = None
+        self._traj, self._offboard = None, None
         if self.armed and self.landed_state != LANDED_ON_GROUND:
             self._brake()
         return True, ""
@@ -151,23 +161,39 @@ class FlightLogic:
         ):
             return False, "Reposition denied: non-finite target"
         self.mode = "AUTO.LOITER"
-        self._traj = None
+        self._traj, self._offboard = None, None
         self._start_segment(self._ref, target_m, self._ref.yaw_rad if yaw_rad is None else yaw_rad)
         return True, ""
 
-    def start_trajectory(self, name: str, absolute: bool = False, **kw: Any) -> tuple[bool, str]:
-        """Fly a library trajectory. absolute=False starts it from the current reference
-        without a jump (the library's own blend); True uses its coordinates as given."""
+    def start_trajectory(
+        self,
+        name: str,
+        absolute: bool = False,
+        origin_enu: tuple[float, float, float] | None = None,
+        **kw: Any,
+    ) -> tuple[bool, str]:
+        """Fly a library trajectory.
+
+        absolute=True flies its coordinates as given (experiments: the paper's run from t = 0).
+        Otherwise its coordinates are offsets from `origin_enu` (m, local ENU); a NaN or missing
+        component is chosen so the trajectory starts where the reference is now, and the
+        library's blend removes any remaining jump in velocity, acceleration and yaw."""
         if self.make_trajectory is None:
             return False, "Trajectory denied: no trajectory library"
         if not self.armed or (self.landed_state == LANDED_ON_GROUND and not absolute):
             return False, "Trajectory denied: not flying"
         try:
-            traj = self.make_trajectory(name, start=None if absolute else self._ref, **kw)
+            traj: Any = self.make_trajectory(name, **kw)
+            if not absolute:
+                r0 = traj.sample(0.0).position_m
+                o = origin_enu or (math.nan, math.nan, math.nan)
+                here = self._ref.position_m
+                shift = tuple(o[i] if math.isfinite(o[i]) else here[i] - r0[i] for i in range(3))
+                traj = BlendedStart(Shifted(traj, shift), self._ref)  # type: ignore[arg-type]
         except (KeyError, ValueError, TypeError) as e:
             return False, f"Trajectory denied: {e}"
         self._traj, self._traj_t0, self._traj_name = traj, self._t, name
-        self._segment = None
+        self._segment, self._offboard = None, None
         self.mode = "AUTO.TRAJECTORY"
         if self.landed_state == LANDED_ON_GROUND:
             self.landed_state = LANDED_IN_AIR
@@ -193,6 +219,73 @@ class FlightLogic:
             self.land()
             self._emit(2, f"Failsafe: {reason}: landing")
 
+    def set_mode(
+        self, name: str, offboard_ready: bool = False, mission: Callable[[], Any] | None = None
+    ) -> tuple[bool, str]:
+        """MAV_CMD_DO_SET_MODE with PX4's semantics; `offboard_ready`: a setpoint stream is
+        alive; `mission`: builds the mission's trajectory (None: no mission loaded)."""
+        flying = self.armed and self.landed_state != LANDED_ON_GROUND
+        if name in ("AUTO.LOITER", "POSCTL"):
+            self.hold()
+            self.mode = name
+            return True, ""
+        if name == "AUTO.TAKEOFF":
+            if not self.armed:
+                self.mode, self._pending_takeoff = name, True
+                return True, ""
+            return self.takeoff(None)
+        if name == "AUTO.LAND":
+            if not flying:
+                return False, "Land denied: not flying"
+            return self.land()
+        if name == "OFFBOARD":
+            if not offboard_ready:
+                return False, "Offboard denied: no setpoint stream (>= 2 Hz)"
+            self._traj, self._segment = None, None
+            self._offboard = OffboardFollower(self._ref, self.limits)
+            self.mode = name
+            if self.armed and self.landed_state == LANDED_ON_GROUND:
+                self.landed_state = LANDED_TAKEOFF
+            return True, ""
+        if name == "AUTO.MISSION":
+            if mission is None:
+                return False, "Mission denied: no mission uploaded"
+            if not self.armed:
+                return False, "Mission denied: disarmed"
+            try:
+                traj = mission()
+            except (ValueError, TypeError) as e:
+                return False, f"Mission denied: {e}"
+            self._traj, self._traj_t0, self._traj_name = traj, self._t, "mission"
+            self._segment = None
+            self.mode = name
+            if self.landed_state == LANDED_ON_GROUND:
+                self.landed_state = LANDED_TAKEOFF
+            self._emit(6, "Mission started")
+            return True, ""
+        if name == "AUTO.RTL":
+            if not flying:
+                return False, "RTL denied: not flying"
+            self.return_to_launch()
+            return True, ""
+        if name == "AUTO.TRAJECTORY":
+            if self._traj is None or self.mode != "AUTO.TRAJECTORY":
+                return False, "Trajectory mode: start one with MAV_CMD_USER_1"
+            return True, ""
+        return False, f"Mode {name} not supported (no manual control)"
+
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        self._setpoint = sp
+
+    def return_to_launch(self, home_xy: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Fly to home at the current altitude, then land."""
+        self.mode = "AUTO.RTL"
+        self._traj, self._offboard = None, None
+        z = max(self._ref.position_m[2], self._state.position_m[2])
+        self._rtl_home = home_xy
+        self._start_segment(self._ref, (home_xy[0], home_xy[1], z), self._ref.yaw_rad)
+        self._emit(5, "Returning to launch")
+
     # --- the tick -------------------------------------------------------------------------
     def update(self, t_s: float, state: VehicleState, u1_applied_n: float) -> FlightOutput:
         self._t, self._state, self._u1_last = t_s, state, u1_applied_n
@@ -213,9 +306,14 @@ class FlightLogic:
                 self._emit(6, "Landing detected")
                 self.disarm(force=True)
                 return self._out(False, ref, True)
+        elif self.mode == "OFFBOARD" and self._offboard is not None:
+            sp = self._setpoint or OffboardSetpoint(position_m=self._ref.position_m)
+            ref = self._offboard.update(t_s, sp)
         elif self._traj is not None:
             tt = t_s - self._traj_t0
             ref = self._traj.sample(tt)
+            if self.mission_progress is not None and self._traj_name == "mission":
+                self.mission_progress(tt)
             if tt >= self._traj.duration_s:
                 self._emit(6, f"Trajectory {self._traj_name} complete")
                 self._traj = None
@@ -228,6 +326,10 @@ class FlightLogic:
                 self.mode = "AUTO.LOITER"
                 self.landed_state = LANDED_IN_AIR
                 self._emit(6, "Takeoff complete")
+            elif self._segment.done(tt) and self.mode == "AUTO.RTL":
+                self._segment = None
+                self._ref = ref
+                self.land()
         else:
             ref = self._ref
         if self.landed_state == LANDED_TAKEOFF and state.position_m[2] > self.params.ground_alt_m:
@@ -298,3 +400,20 @@ class FlightLogic:
 
     def _emit(self, severity: int, text: str) -> None:
         self.events.append(Event(severity, text))
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """A trajectory translated by `shift_m` (local ENU, m)."""
+
+    inner: TrajectoryLike
+    shift_m: tuple[float, float, float]
+
+    @property
+    def duration_s(self) -> float:
+        return self.inner.duration_s
+
+    def sample(self, t_s: float) -> Reference:
+        r = self.inner.sample(t_s)
+        p, d = r.position_m, self.shift_m
+        return replace(r, position_m=(p[0] + d[0], p[1] + d[1], p[2] + d[2]))

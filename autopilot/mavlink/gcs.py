@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
-from autopilot.mavlink.link import Link
-from autopilot.types import VehicleState
-from quadsil import frames, px4modes
+from autopilot.mavlink import streams
+from quadsil import px4modes
 from quadsil.px4modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 MAV_TYPE_QUADROTOR = 2
@@ -70,16 +70,15 @@ class Rate:
 
 
 class GcsEndpoint:
-    def __init__(
-        self, link: Link, heartbeat_hz: float, local_position_hz: float, attitude_hz: float
-    ):
+    """Streams, one-off messages, acks and status text on one link."""
+
+    def __init__(self, link: Any, heartbeat_hz: float = 1.0, rates: dict[str, float] | None = None):
         self.link = link
         self.mav = link.mav
-        self.rates = {
-            "HEARTBEAT": Rate(heartbeat_hz),
-            "LOCAL_POSITION_NED": Rate(local_position_hz),
-            "ATTITUDE": Rate(attitude_hz),
-        }
+        self.heartbeat_rate = Rate(heartbeat_hz)
+        self.default_hz = {name: hz for name, (hz, _) in streams.STREAMS.items()}
+        self.default_hz.update(rates or {})
+        self.rates = {name: Rate(hz) for name, hz in self.default_hz.items()}
 
     def heartbeat(self, ident: Identity) -> None:
         mode = px4modes.lookup(ident.mode)
@@ -91,17 +90,38 @@ class GcsEndpoint:
             ident.system_status(),
         )
 
-    def streams(self, now_wall: float, time_boot_ms: int, ident: Identity, s: VehicleState) -> None:
-        if self.rates["HEARTBEAT"].due(now_wall):
+    def streams(self, now_wall: float, ident: Identity, snap: streams.Snapshot) -> None:
+        if self.heartbeat_rate.due(now_wall):
             self.heartbeat(ident)
-        if self.rates["LOCAL_POSITION_NED"].due(now_wall):
-            n, e, d = frames.enu_to_ned(s.position_m)
-            vn, ve, vd = frames.enu_to_ned(s.velocity_mps)
-            self.mav.local_position_ned_send(time_boot_ms, n, e, d, vn, ve, vd)
-        if self.rates["ATTITUDE"].due(now_wall):
-            r, p, y = frames.euler_internal_to_ned(s.euler_rad)
-            wx, wy, wz = frames.flu_to_frd(s.body_rate_radps)
-            self.mav.attitude_send(time_boot_ms, r, p, y, wx, wy, wz)
+        for name, rate in self.rates.items():
+            if rate.due(now_wall):
+                streams.STREAMS[name][1](self.mav, snap)
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 off, 0 default, > 0 the interval. False: unknown."""
+        name = streams.MSG_NAMES.get(msg_id)
+        if name == "HEARTBEAT":
+            return False  # the heartbeat rate is fixed, as in PX4
+        if name not in self.rates or not math.isfinite(interval_us):
+            return False
+        if interval_us == -1:
+            self.rates[name].set(0.0)
+        elif interval_us == 0:
+            self.rates[name].set(self.default_hz[name])
+        elif interval_us > 0:
+            self.rates[name].set(1e6 / interval_us)
+        else:
+            return False
+        return True
+
+    def request(self, msg_id: int, snap: streams.Snapshot) -> bool:
+        """MAV_CMD_REQUEST_MESSAGE: send one now. False: not a message we can send."""
+        name = streams.MSG_NAMES.get(msg_id)
+        builder = streams.ON_REQUEST.get(name or "")
+        if builder is None:
+            return False
+        builder(self.mav, snap)
+        return True
 
     def ack(self, msg, command: int, result: int, text: str = "") -> None:
         self.mav.command_ack_send(

@@ -14,7 +14,6 @@ import time
 
 import pytest
 
-from quadsil import px4modes
 from tests.conftest import free_tcp_port, free_udp_port
 from tests.support.procs import Gcs, Proc, running, wait_for
 
@@ -23,11 +22,24 @@ pytestmark = pytest.mark.e2e
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_REQUEST_MESSAGE = 512
 ARMED = 128
 
 
+# The hover scenario's sensors are quieter than the estimator's defaults assume; a user
+# configures the filter for the sensors they fly, and so does this test.
+EKF_FOR_HOVER = """[ekf]
+accel_noise_mps2_rthz = 0.05
+baro_noise_m = 0.05
+gps_pos_noise_min_m = 0.1
+gps_alt_noise_min_m = 0.15
+"""
+
+
 def _params(tmp_path, **flight) -> str:
-    lines = ["[flight]"] + [f"{k} = {v}" for k, v in flight.items()]
+    (tmp_path / "ekf.toml").write_text(EKF_FOR_HOVER)
+    lines = ["[estimator]", 'params = "ekf.toml"', "[flight]"]
+    lines += [f"{k} = {v}" for k, v in flight.items()]
     p = tmp_path / "ap.toml"
     p.write_text("\n".join(lines) + "\n")
     return str(p)
@@ -109,34 +121,35 @@ def _fly(gcs: Gcs, z: ZenohStates, ap: Proc, plant: Proc) -> None:
         return ack.result == 0
 
     wait_for(try_arm, 30, "arming accepted", poll=0.2)
+    # Home is where the vehicle armed (PX4): altitudes are relative to it.
+    gcs.command(MAV_CMD_REQUEST_MESSAGE, 242)
+    home = gcs.recv("HOME_POSITION", 5)
+    assert home is not None, "no HOME_POSITION"
     # NaN altitude: the takeoff-altitude parameter (2 m here) above the ground, as in PX4.
     ack = gcs.command(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
     assert ack.result == 0, ack
 
-    # The hold starts 1 s (simulated) after the autopilot reports AUTO.LOITER (takeoff done).
-    loiter = px4modes.lookup("AUTO.LOITER").custom_mode
-    takeoff = px4modes.lookup("AUTO.TAKEOFF").custom_mode
-    seen_takeoff = False
+    # The hold starts 1 s (simulated) after the reference has arrived at 2 m above home at
+    # rest (POSITION_TARGET_LOCAL_NED is the reference the controller is given).
     hold: list[tuple[float, float]] = []
     t_hold0 = None
-    t_last = 0.0
     end = time.monotonic() + 120
     while time.monotonic() < end:
-        m = gcs.recv(["LOCAL_POSITION_NED", "HEARTBEAT"], 5)
+        m = gcs.recv(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], 5)
         assert m is not None, "telemetry stopped\n" + ap.output
-        if m.get_type() == "HEARTBEAT":
-            seen_takeoff = seen_takeoff or m.custom_mode == takeoff
-            if t_hold0 is None and seen_takeoff and m.custom_mode == loiter:
-                t_hold0 = t_last + 1.0
+        t = m.time_boot_ms / 1000.0
+        if m.get_type() == "POSITION_TARGET_LOCAL_NED":
+            arrived = abs(m.z - (home.z - 2.0)) < 1e-3 and abs(m.vz) < 1e-3
+            if t_hold0 is None and arrived:
+                t_hold0 = t + 1.0
             continue
-        t_last = t = m.time_boot_ms / 1000.0
         if t_hold0 is not None and t >= t_hold0:
-            hold.append((t, m.z))
+            hold.append((t, m.z - home.z))
             if t - t_hold0 >= 10.0:
                 break
     assert hold and hold[-1][0] - hold[0][0] >= 9.9, f"hold too short: {len(hold)} samples"
     worst = max(abs(zz + 2.0) for _, zz in hold)
-    assert worst < 0.1, f"altitude off by {worst:.3f} m during the hold"
+    assert worst < 0.1, f"altitude above home off by {worst:.3f} m during the hold"
 
     # Truth vs estimate over the hold (the EKF's stated accuracy: 0.1 m horizontal, 0.15 m
     # vertical at this noise, docs/estimation.md), and zenoh `state` at its 100 Hz rate of

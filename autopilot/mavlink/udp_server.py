@@ -1,0 +1,124 @@
+"""A MAVLink UDP endpoint that serves several ground stations at once, the way PX4 SITL does.
+
+It binds a known local port (PX4 SITL: 18570 for the GCS link, 14580 for the API link) and
+sends everything to a configured remote (14550 / 14540) *and* to every client that has sent it
+anything in the last `client_timeout_s` seconds. So one `gs record` can hold 14550 while other
+`gs` commands talk to 18570, with no router in between.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+Addr = tuple[str, int]
+
+
+def parse_udp_url(url: str) -> tuple[str, Addr]:
+    """'udpout:H:P' (send to H:P) or 'udpin:H:P' (bind H:P, answer clients) -> (kind, addr)."""
+    try:
+        kind, host, port = url.split(":")
+        if kind not in ("udpout", "udpin", "udp"):
+            raise ValueError
+        return ("udpin" if kind == "udp" else kind), (host, int(port))
+    except ValueError:
+        raise ValueError(f"{url!r} is not a UDP link like udpout:127.0.0.1:14550") from None
+
+
+class _Fanout:
+    """File-like object pymavlink writes packed messages into."""
+
+    def __init__(self, sock: socket.socket, link: UdpServerLink) -> None:
+        self.sock, self.link = sock, link
+
+    def write(self, data: bytes) -> None:
+        for addr in self.link.targets():
+            try:
+                self.sock.sendto(data, addr)
+            except OSError:
+                self.link.send_errors += 1  # nobody listening (ICMP refused) is normal for UDP
+
+
+class UdpServerLink:
+    """Same surface as `Link` (fileno, recv_all, mav, close, counters)."""
+
+    def __init__(
+        self,
+        url: str,
+        sysid: int,
+        compid: int,
+        name: str,
+        bind: Addr | None = None,
+        client_timeout_s: float = 10.0,
+    ) -> None:
+        kind, addr = parse_udp_url(url)
+        self.url, self.name = url, name
+        self.remote: Addr | None = addr if kind == "udpout" else None
+        local = addr if kind == "udpin" else (bind or ("127.0.0.1", 0))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(local)
+        self.sock.setblocking(False)
+        self.local = self.sock.getsockname()
+        self.client_timeout_s = client_timeout_s
+        self.clients: dict[Addr, float] = {}
+        self.mav = mavlink2.MAVLink(_Fanout(self.sock, self), srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.bad_packets = 0
+        self.received = 0
+        self.send_errors = 0
+        self.last_rx_wall: float | None = None
+
+    def targets(self) -> list[Addr]:
+        now = time.monotonic()
+        out = [self.remote] if self.remote is not None else []
+        for addr, seen in list(self.clients.items()):
+            if now - seen > self.client_timeout_s:
+                del self.clients[addr]
+            elif addr != self.remote:
+                out.append(addr)
+        return out
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def recv_all(self, limit: int = 256) -> list:
+        out: list = []
+        for _ in range(limit):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue  # e.g. ICMP port unreachable from an earlier send
+            now = time.monotonic()
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:
+                self.bad_packets += 1
+                self._reset_parser()
+                continue
+            good = False
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    self.bad_packets += 1
+                    continue
+                good = True
+                self.received += 1
+                m._quadsil_addr = addr  # who to answer
+                out.append(m)
+            if good:
+                self.clients[addr] = now
+                self.last_rx_wall = now
+        return out
+
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+
+    def close(self) -> None:
+        self.sock.close()
