@@ -131,7 +131,49 @@ def build(args: argparse.Namespace):
         truth_factory=truth_factory,
         sysid=args.sysid,
     )
+    _wire_servers(ap, params, controller.params if hasattr(controller, "params") else None)
     return ap, telemetry
+
+
+def _wire_servers(ap, params, control_params) -> None:
+    """Parameter and mission protocol servers, and what a parameter change does."""
+    from autopilot.control.params import ControlParams
+    from autopilot.control.registry import make_controller
+    from autopilot.flight.logic import LANDED_ON_GROUND
+    from autopilot.mavlink.mission_server import MissionServer
+    from autopilot.mavlink.params_server import ParamServer, ParamStore
+
+    store = ParamStore(params, control_params or ControlParams())
+
+    def flying() -> bool:
+        return ap.flight.armed and ap.flight.landed_state != LANDED_ON_GROUND
+
+    def changed(new_ap, new_ctrl, name: str) -> None:
+        ap.params = new_ap
+        ap.flight.params = new_ap.flight
+        if new_ctrl is not ap.controller.params or new_ap.controller.name != ap.controller_name:
+            # A new controller with the new gains; its observers, network and auxiliary states
+            # start again from zero (they converge within 1/L of a second, docs/parameters.md).
+            ap.controller = make_controller(new_ap.controller.name, params=new_ctrl)
+            ap.controller_name = new_ap.controller.name
+
+    store.on_change(changed)
+    ap.param_server = ParamServer(store, flying=flying)
+
+    def home():
+        h = ap.home
+        if h is None:
+            return None
+        from quadsil.frames import GeoOrigin
+
+        return GeoOrigin(h.lat_deg, h.lon_deg, h.alt_m)
+
+    ap.mission = MissionServer(
+        lambda: ap.params,
+        home=lambda: home() or ap.estimator.origin,
+        origin=lambda: ap.estimator.origin,
+    )
+    ap.flight.mission_progress = ap._on_mission_progress
 
 
 def _addr(hostport: str) -> tuple[str, int] | None:

@@ -22,6 +22,7 @@ from typing import Any
 from autopilot import telemetry_schema as schema
 from autopilot.flight import offboard
 from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, Event, FlightLogic
+from autopilot.flight.mission import mission_trajectory
 from autopilot.mavlink import plant_codec, streams
 from autopilot.mavlink.gcs import (
     MAV_RESULT_ACCEPTED,
@@ -56,6 +57,7 @@ CAPABILITIES = (
     | 4  # MISSION_INT
     | 8  # COMMAND_INT
     | 128  # SET_POSITION_TARGET_LOCAL_NED
+    | 16  # PARAM_ENCODE_BYTEWISE (ints carried bytewise in PARAM_VALUE, as PX4)
     | 8192  # MAVLINK2
 )
 ARM_FORCE_MAGIC = 21196
@@ -115,8 +117,10 @@ class Autopilot:
     _truth_seen: bool = False
     sysid: int = 1
     home: streams.Home | None = None
-    mission: Any = None  # the mission server (current_seq, count, trajectory_factory)
-    servers: list[Any] | None = None  # PARAM_* / MISSION_* protocol servers: handle(msg, ep)
+    mission: Any = None  # MissionServer (autopilot.mavlink.mission_server)
+    param_server: Any = None  # ParamServer (autopilot.mavlink.params_server)
+    _mission_run: Any = None  # the MissionTrajectory being flown
+    _mission_t: float = 0.0
     last_gcs_heartbeat_wall: float | None = None
     _health: Any = None
     _reference: Any = None
@@ -180,8 +184,10 @@ class Autopilot:
             snap = self.snapshot()
             for g in self.gcs:
                 g.streams(now_wall, ident, snap)
-        for server in self.servers or ():
-            server.tick(now_wall)
+        if self.param_server is not None:
+            self.param_server.tick(now_wall)
+        if self.mission is not None:
+            self.mission.tick(now_wall)
         self._check_offboard(now_wall)
         self._flush_events()
         timeout = self.params.loop.sensor_timeout_s
@@ -359,8 +365,8 @@ class Autopilot:
             home=self.home,
             reference=self._reference,
             gps=self._last_gps,
-            mission_seq=self.mission.current_seq() if self.mission is not None else 0,
-            mission_total=self.mission.count() if self.mission is not None else 0,
+            mission_seq=self.mission.current_seq if self.mission is not None else 0,
+            mission_total=self.mission.count if self.mission is not None else 0,
             traj_progress=self.flight.trajectory_progress(),
             sensors_ok=self._last_sensor_wall is not None,
             capabilities=CAPABILITIES,
@@ -375,10 +381,10 @@ class Autopilot:
         elif kind == "HEARTBEAT":
             if msg.type == 6:  # MAV_TYPE_GCS
                 self.last_gcs_heartbeat_wall = time.monotonic()
-        elif self.servers is not None:
-            for server in self.servers:
-                if server.handle(msg, ep):
-                    break
+        elif kind.startswith("PARAM_") and self.param_server is not None:
+            self.param_server.handle(msg, ep)
+        elif kind.startswith("MISSION_") and self.mission is not None:
+            self.mission.handle(msg, ep, time.monotonic())
 
     def _on_setpoint(self, ep: GcsEndpoint, msg) -> None:
         if msg.target_system not in (0, self.sysid):
@@ -539,9 +545,10 @@ class Autopilot:
             return MAV_RESULT_DENIED, f"Mode denied: unknown mode {p[1]:g}/{p[2]:g}"
         if mode.name == "AUTO.RTL":
             return self._cmd_rtl(ep, p, frame)
-        mission = self.mission.trajectory_factory() if self.mission is not None else None
         return self._result(
-            self.flight.set_mode(mode.name, offboard_ready=self.offboard_alive(), mission=mission)
+            self.flight.set_mode(
+                mode.name, offboard_ready=self.offboard_alive(), mission=self._mission_factory()
+            )
         )
 
     def _cmd_reposition(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
@@ -585,8 +592,32 @@ class Autopilot:
         return MAV_RESULT_ACCEPTED, ""
 
     def _cmd_mission_start(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
-        mission = self.mission.trajectory_factory() if self.mission is not None else None
-        return self._result(self.flight.set_mode("AUTO.MISSION", mission=mission))
+        return self._result(self.flight.set_mode("AUTO.MISSION", mission=self._mission_factory()))
+
+    # --- missions -------------------------------------------------------------------------
+    def _mission_factory(self) -> Callable[[], Any] | None:
+        """Builds the uploaded mission's trajectory from where the reference is now."""
+        if self.mission is None or self.mission.plan is None or not self.mission.count:
+            return None
+        plan = self.mission.plan
+
+        def build() -> tuple[Any, bool]:
+            ref = self.flight.reference
+            run = mission_trajectory(plan, ref.position_m, self.params, ref.yaw_rad)
+            self._mission_run, self._mission_t = run, 0.0
+            self.mission.active = True
+            self.mission.set_current(0, self.gcs)
+            return run.trajectory, run.land_seq is not None
+
+        return build
+
+    def _on_mission_progress(self, t_traj: float) -> None:
+        run = self._mission_run
+        if run is None or self.mission is None:
+            return
+        for seq in run.reached_between(self._mission_t, t_traj):
+            self.mission.item_reached(seq, self.gcs)
+        self._mission_t = t_traj
 
     def _cmd_trajectory(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         """MAV_CMD_USER_1: fly an onboard library trajectory (docs/wire-contract.md)."""

@@ -76,6 +76,12 @@ class FlightLogic:
     _rtl_home: tuple[float, float] | None = None
     _pending_takeoff: bool = False
     mission_progress: Callable[[float], None] | None = None  # called with the trajectory time
+    _mission_land: bool = False
+
+    @property
+    def reference(self) -> Reference:
+        """The reference of the last tick (where a new trajectory must start)."""
+        return self._ref
 
     @property
     def limits(self) -> Limits:
@@ -253,7 +259,7 @@ class FlightLogic:
             if not self.armed:
                 return False, "Mission denied: disarmed"
             try:
-                traj = mission()
+                traj, self._mission_land = mission()
             except (ValueError, TypeError) as e:
                 return False, f"Mission denied: {e}"
             self._traj, self._traj_t0, self._traj_name = traj, self._t, "mission"
@@ -316,9 +322,14 @@ class FlightLogic:
                 self.mission_progress(tt)
             if tt >= self._traj.duration_s:
                 self._emit(6, f"Trajectory {self._traj_name} complete")
+                mission_land = self._traj_name == "mission" and self._mission_land
                 self._traj = None
-                self.mode = "AUTO.LOITER"
-                self._start_segment(ref, ref.position_m, ref.yaw_rad)
+                self._ref = ref
+                if mission_land:
+                    self.land()
+                else:
+                    self.mode = "AUTO.LOITER"
+                    self._start_segment(ref, ref.position_m, ref.yaw_rad)
         elif self._segment is not None:
             tt = t_s - self._segment_t0
             ref = self._segment.sample(tt)
