@@ -270,3 +270,8 @@ def test_no_vehicle_answers_within_the_timeout() -> None:
     assert r.returncode == 1
     assert "no vehicle heartbeat" in r.stderr and "within 1 s" in r.stderr
     assert dt < 6.0  # 1 s + interpreter start-up
+
+
+def test_watch_without_telemetry_fails_clearly() -> None:
+    r = gs("--zenoh-connect", f"tcp/127.0.0.1:{free_tcp_port()}", "watch", gtimeout=1.0)
+    assert r.returncode == 1 and "no telemetry on zenoh" in r.stderr, r.stderr
