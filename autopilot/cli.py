@@ -107,7 +107,11 @@ def build(args: argparse.Namespace):
 
     hover = float(getattr(controller, "hover_thrust_n", 0.8 * 9.81))
     flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
-    plant = Link(args.plant, args.sysid, 1, "plant")
+    plant = (
+        UdpServerLink(args.plant, args.sysid, 1, "plant")
+        if args.plant.startswith(("udpout:", "udpin:", "udp:"))
+        else Link(args.plant, args.sysid, 1, "plant")  # serial, tcp: pymavlink's own
+    )
     s = params.streams
     rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
     gcs = [

@@ -49,8 +49,10 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MAV_CMD_USER_1 = 31010  # quadsil: fly a library trajectory
-MAV_FRAME_GLOBAL_INT = 5
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+# MAV_FRAME_GLOBAL(_INT), _RELATIVE_ALT(_INT), _TERRAIN_ALT(_INT). The simulated ground is flat
+# at home altitude, so terrain-relative altitudes are home-relative.
+GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
+RELATIVE_ALT_FRAMES = (3, 6, 10, 11)
 # What we really support (AUTOPILOT_VERSION.capabilities).
 CAPABILITIES = (
     2  # PARAM_FLOAT
@@ -115,6 +117,7 @@ class Autopilot:
     _next_plant_hb: float = 0.0
     _stop: bool = False
     _truth_seen: bool = False
+    _next_housekeeping: float = 0.0
     sysid: int = 1
     home: streams.Home | None = None
     mission: Any = None  # MissionServer (autopilot.mavlink.mission_server)
@@ -173,6 +176,10 @@ class Autopilot:
         raise KeyError(link.name)
 
     def _housekeeping(self, now_wall: float) -> None:
+        # At most every 5 ms of wall time: the GCS side needs no more, the lockstep loop does.
+        if now_wall < self._next_housekeeping:
+            return
+        self._next_housekeeping = now_wall + 0.005
         # Until the plant has answered, tell it where we are (it learns our address from it).
         if not self._plant_heard and now_wall >= self._next_plant_hb:
             self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
@@ -555,14 +562,16 @@ class Autopilot:
         origin = self.estimator.origin
         if origin is None:
             return MAV_RESULT_TEMPORARILY_REJECTED, "Reposition denied: no position yet"
-        if frame in (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        if frame >= 0:  # COMMAND_INT: x, y are lat/lon in degE7 for every global frame
+            if frame not in GLOBAL_FRAMES:
+                return MAV_RESULT_DENIED, f"Reposition denied: frame {frame} is not global"
             lat, lon = p[4] * 1e-7, p[5] * 1e-7
         else:  # COMMAND_LONG: degrees as floats
             lat, lon = p[4], p[5]
         alt = p[6]
         if not all(math.isfinite(v) for v in (lat, lon, alt)) or abs(lat) > 90 or abs(lon) > 180:
             return MAV_RESULT_DENIED, "Reposition denied: invalid position"
-        if frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+        if frame in RELATIVE_ALT_FRAMES:
             alt += self.home.alt_m if self.home is not None else origin.alt_m
         n, e, d = origin.geodetic_to_ned(lat, lon, alt)
         target = frames.ned_to_enu((n, e, d))

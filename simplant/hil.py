@@ -775,9 +775,9 @@ class HilServer:
         return found
 
     def _send(self, frames_: list[bytes]) -> float:
-        send = self.transport.send
-        for b in frames_:
-            send(b)
+        # One datagram per step (HIL_SENSOR last): one syscall here, one wake-up at the peer.
+        # MAVLink over UDP allows several frames per datagram; PX4 and pymavlink parse them all.
+        self.transport.send(b"".join(frames_))
         self.counters.sent_frames += len(frames_)
         return self.clock()
 

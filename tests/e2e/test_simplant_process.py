@@ -151,17 +151,15 @@ class Peer:
         self.send(self.mav.heartbeat_encode(2, 12, 0, 0, 0))
 
     def recv_step(self, timeout_s: float = 5.0) -> list:
-        """The messages of one step, in arrival order, ending with HIL_SENSOR."""
+        """The messages of one step, in order, ending with HIL_SENSOR: one datagram a step."""
         self.sock.settimeout(timeout_s)
-        out, self.raw = [], []
-        while True:
-            data, _ = self.sock.recvfrom(65535)
-            self.raw.append(data)
-            msgs = self.rx.parse_buffer(data) or []
-            assert len(msgs) == 1, "one MAVLink frame per datagram"
-            out.append(msgs[0])
-            if msgs[0].get_type() == "HIL_SENSOR":
-                return out
+        data, _ = self.sock.recvfrom(65535)
+        self.raw = [data]
+        msgs = self.rx.parse_buffer(data) or []
+        assert msgs, "a datagram without a MAVLink frame"
+        assert msgs[-1].get_type() == "HIL_SENSOR", "HIL_SENSOR ends each step's datagram"
+        assert all(m.get_type() != "HIL_SENSOR" for m in msgs[:-1])
+        return msgs
 
     def answer(self, time_usec: int, c0: float = 0.0, mode: int = ARMED, moments=(0, 0, 0)):
         controls = [c0, *moments] + [0.0] * 12
