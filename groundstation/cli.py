@@ -256,7 +256,10 @@ def mode(
     with_link(ctx, lambda lk: (commands.set_mode(lk, px4.name), out.print(f"mode {px4.name}")))
 
 
-@app.command()
+NEGATIVE_NUMBERS_OK = {"ignore_unknown_options": True}  # `gs goto -5 2 3`, `param set X -1`
+
+
+@app.command(context_settings=NEGATIVE_NUMBERS_OK)
 def goto(
     ctx: typer.Context,
     x: Annotated[float, typer.Argument(help="north of home, m")],
@@ -474,7 +477,7 @@ def param_get(
     with_link(ctx, lambda lk: print(f"{name} = {params.get(lk, name):g}"))
 
 
-@param_app.command("set")
+@param_app.command("set", context_settings=NEGATIVE_NUMBERS_OK)
 def param_set(
     ctx: typer.Context,
     name: Annotated[str, typer.Argument(help="parameter name (<= 16 characters)")],
@@ -495,7 +498,7 @@ def param_save(
 
     def run(lk: VehicleLink) -> None:
         ps = params.list_all(lk)
-        params.save(ps, file, lk.target_system, lk.target_component)
+        params.save(ps, file, lk.target_system, lk.target_component, lk.param_types)
         out.print(f"saved {len(ps)} parameter(s) to {file}")
 
     with_link(ctx, run)

@@ -168,6 +168,7 @@ class VehicleLink:
         self.last_wall: dict[str, float] = {}
         self.texts: list[tuple[float, int, str]] = []  # (wall time, severity, text)
         self.listeners: list[Callable[[object], None]] = []
+        self.param_types: dict[str, int] = {}  # name -> MAV_PARAM_TYPE, from PARAM_VALUE
         self.received = 0
         self.bad = 0
         self._next_hb = 0.0

@@ -2,7 +2,10 @@
 
 Every PARAM_SET is answered by a PARAM_VALUE carrying the value the vehicle now holds; a
 value that differs from the one sent is a rejection (the vehicle echoes the old value).
-Names are at most 16 characters; values are float (MAV_PARAM_TYPE_REAL32).
+Names are at most 16 characters. Values are shown as floats; integer-typed parameters
+(MAV_PARAM_TYPE_INT8..INT32) travel bytewise-encoded in the float field, as PX4 does: gs
+learns each parameter's type from its PARAM_VALUE (reading it first if need be) and encodes
+a PARAM_SET the same way.
 File format: QGroundControl's parameter file (`sysid compid NAME VALUE TYPE`, tab separated,
 `#` comments); `NAME = VALUE` and `NAME VALUE` lines are accepted on load too.
 """
@@ -34,14 +37,31 @@ def check_name(name: str) -> str:
     return name
 
 
-def _value(msg) -> float:
-    # Float params travel as float; an integer-typed param (a real PX4) is bytewise-encoded.
-    if msg.param_type in (1, 2, 3, 4, 5, 6) and math.isfinite(msg.param_value):
+_INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+
+
+def _value(msg, link: VehicleLink | None = None) -> float:
+    if link is not None:
+        link.param_types[_name(msg)] = msg.param_type
+    fmt = _INT_FORMATS.get(msg.param_type)
+    if fmt is not None and math.isfinite(msg.param_value):
         raw = struct.pack("<f", msg.param_value)
-        fmt = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}[msg.param_type]
-        size = struct.calcsize(fmt)
-        return float(struct.unpack(fmt, raw[:size])[0])
+        return float(struct.unpack(fmt, raw[: struct.calcsize(fmt)])[0])
     return float(msg.param_value)
+
+
+def encode(value: float, param_type: int) -> float:
+    """The float to put in PARAM_SET.param_value for a parameter of this type."""
+    fmt = _INT_FORMATS.get(param_type)
+    if fmt is None:
+        return float(value)
+    if not math.isfinite(value) or value != int(value):
+        raise UsageError(f"{value:g}: this parameter is an integer")
+    try:
+        raw = struct.pack(fmt, int(value)).ljust(4, b"\0")
+    except struct.error:
+        raise UsageError(f"{value:g} is out of range for this parameter's type") from None
+    return struct.unpack("<f", raw)[0]
 
 
 def _attempts(link: VehicleLink):
@@ -61,25 +81,25 @@ def get(link: VehicleLink, name: str) -> float:
         )
         m = link.wait_for(lambda m: _name(m) == name, "PARAM_VALUE", PARAM_TIMEOUT_S)
         if m is not None:
-            return _value(m)
+            return _value(m, link)
     raise GsError(f"no PARAM_VALUE for {name} (unknown parameter, or no vehicle)")
 
 
 def set_(link: VehicleLink, name: str, value: float) -> float:
     """PARAM_SET and wait for the echo; Rejected if the vehicle kept another value."""
     name = check_name(name)
+    if name not in link.param_types:
+        get(link, name)  # its type decides the encoding
+    ptype = link.param_types[name]
+    wire_value = encode(value, ptype)
     for _ in _attempts(link):
         link.mav.param_set_send(
-            link.target_system,
-            link.target_component,
-            name.encode(),
-            float(value),
-            MAV_PARAM_TYPE_REAL32,
+            link.target_system, link.target_component, name.encode(), wire_value, ptype
         )
         m = link.wait_for(lambda m: _name(m) == name, "PARAM_VALUE", PARAM_TIMEOUT_S)
         if m is None:
             continue
-        got = _value(m)
+        got = _value(m, link)
         if not _same(got, value):
             texts = [t for _, _, t in link.texts[-3:]]
             why = f" ({'; '.join(texts)})" if texts else ""
@@ -109,7 +129,7 @@ def list_all(link: VehicleLink, timeout_s: float | None = None) -> dict[str, flo
         if m is not None:
             count = m.param_count
             if 0 <= m.param_index < 65535:
-                got[m.param_index] = (_name(m), _value(m))
+                got[m.param_index] = (_name(m), _value(m, link))
             quiet_until = now + PARAM_TIMEOUT_S
             if len(got) >= count:
                 break
@@ -129,13 +149,20 @@ def list_all(link: VehicleLink, timeout_s: float | None = None) -> dict[str, flo
     return {name: v for _, (name, v) in sorted(got.items())}
 
 
-def save(params: dict[str, float], path: Path, sysid: int = 1, compid: int = 1) -> None:
+def save(
+    params: dict[str, float],
+    path: Path,
+    sysid: int = 1,
+    compid: int = 1,
+    types: dict[str, int] | None = None,
+) -> None:
     lines = [
         "# quadsil gs parameter file (QGroundControl format)",
         "# sysid compid name value type",
     ]
     for name, v in sorted(params.items()):
-        lines.append(f"{sysid}\t{compid}\t{name}\t{v:.9g}\t{MAV_PARAM_TYPE_REAL32}")
+        t = (types or {}).get(name, MAV_PARAM_TYPE_REAL32)
+        lines.append(f"{sysid}\t{compid}\t{name}\t{v:.9g}\t{t}")
     path.write_text("\n".join(lines) + "\n")
 
 

@@ -257,6 +257,34 @@ def test_param_set_get_and_refusal(pair, tmp_path) -> None:
     assert params.parse_file(f) == pytest.approx({"FT_K1": 1.0, "MIS_TAKEOFF_ALT": 4.0})
 
 
+def test_integer_params_travel_bytewise(pair, tmp_path) -> None:
+    """PX4's INT32 parameters: the int's bytes in the float field, both directions."""
+    import struct
+
+    state = {"v": 2}
+
+    def enc(i: int) -> float:
+        return struct.unpack("<f", struct.pack("<i", i))[0]
+
+    def h(v, m):
+        if m.get_type() == "PARAM_REQUEST_READ":
+            v.mav.param_value_send(b"EKF_CHOICE", enc(state["v"]), 6, 1, 0)
+        elif m.get_type() == "PARAM_SET":
+            assert m.param_type == 6
+            state["v"] = struct.unpack("<i", struct.pack("<f", m.param_value))[0]
+            v.mav.param_value_send(b"EKF_CHOICE", enc(state["v"]), 6, 1, 0)
+
+    link, veh = pair(h)
+    assert params.get(link, "EKF_CHOICE") == 2.0
+    assert params.set_(link, "EKF_CHOICE", 7) == 7.0 and state["v"] == 7
+    assert veh.of("PARAM_SET")[0].param_type == 6
+    with pytest.raises(GsError, match="integer"):
+        params.set_(link, "EKF_CHOICE", 1.5)
+    f = tmp_path / "p.params"
+    params.save({"EKF_CHOICE": 7.0}, f, types=link.param_types)
+    assert f.read_text().splitlines()[-1] == "1\t1\tEKF_CHOICE\t7\t6"
+
+
 def test_param_names_and_files_are_checked(tmp_path) -> None:
     with pytest.raises(GsError, match="16"):
         params.check_name("A_NAME_LONGER_THAN_16")
@@ -370,3 +398,18 @@ def test_sys_status_health_names_unhealthy_subsystems() -> None:
     h = commands.sys_health(msg)
     assert h["unhealthy"] == ["gps"] and h["prearm_ok"] is False
     assert h["voltage_v"] == 16.8 and h["remaining_pct"] == 95 and h["load_pct"] == 12.0
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["goto", "-5", "-2", "3", "--yaw", "-90"], ["param", "set", "MIS_TAKEOFF_ALT", "-1"]],
+)
+def test_negative_numbers_are_values_not_options(args) -> None:
+    from typer.testing import CliRunner
+
+    from groundstation.cli import app
+
+    link = f"udpin:127.0.0.1:{free_udp_port()}"
+    r = CliRunner().invoke(app, ["--link", link, "--timeout", "0.3", *args])
+    assert r.exit_code == 1, r.output  # parsed (2 would be a usage error); no vehicle there
+    assert "no vehicle heartbeat" in r.output
