@@ -4,7 +4,6 @@ Each command runs as its own `gs` process, as an operator would type it; the eff
 vehicle is checked independently of gs, on the autopilot's zenoh telemetry (status: armed,
 mode; state: the plant's ground truth). The tests share one SIL stack and run in file order
 (a flight: on the ground, arm, take off, goto, trajectory with a recording, hold, land).
-Commands the autopilot does not support yet (UNSUPPORTED) skip their test.
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from groundstation.record import TelemetrySubscriber
-from groundstation.sitl import Sitl, SitlConfig, autopilot_flags
+from groundstation.sitl import Sitl, SitlConfig
 from tests.conftest import free_tcp_port, free_udp_port
 
 pytestmark = pytest.mark.e2e
@@ -88,11 +87,6 @@ def gs(*args: str, link: str | None = None, timeout: float = 90.0, gtimeout: flo
     )
 
 
-def skip_if_unsupported(r) -> None:
-    if r.returncode != 0 and "UNSUPPORTED" in r.stderr:
-        pytest.skip(f"autopilot does not support this yet: {r.stderr.strip()}")
-
-
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
     s = Stack(tmp_path_factory.mktemp("gs_stack"))
@@ -134,11 +128,6 @@ def test_arm_and_takeoff(stack) -> None:
 
 def test_goto_north_east_up(stack) -> None:
     r = gs("goto", "2", "1", "3.5", link=stack.link)
-    skip_if_unsupported(r)
-    if r.returncode != 0 and "invalid position" in r.stderr:
-        # gs sends COMMAND_INT in MAV_FRAME_GLOBAL with x/y in degE7, as the MAVLink spec and
-        # the agreed contract say; an autopilot reading frame 0 as float degrees refuses it.
-        pytest.skip(f"autopilot reads COMMAND_INT MAV_FRAME_GLOBAL x/y as degrees: {r.stderr}")
     assert r.returncode == 0, r.stderr
     # X north = ENU y, Y east = ENU x, Z up = ENU z
     target = (1.0, 2.0, 3.5)
@@ -153,7 +142,6 @@ def test_offboard_setpoints_from_stdin(stack) -> None:
         input="1 0 3\n1 -1 3.5  # north east up\n",
         capture_output=True, text=True, timeout=60, cwd=ROOT, env=env,
     )  # fmt: skip
-    skip_if_unsupported(r)
     assert r.returncode == 0, r.stderr
     assert "setpoint 2/2" in r.stdout
     target = (-1.0, 1.0, 3.5)  # N 1, E -1, U 3.5 in ENU
@@ -165,8 +153,6 @@ def test_mission_upload_and_download(stack, tmp_path) -> None:
     wp = tmp_path / "wp.txt"
     wp.write_text("0 0 3\n3 0 3\n3 3 4 90\n")
     r = gs("mission", "upload", str(wp), link=stack.link, gtimeout=3)
-    if r.returncode != 0 and "mission protocol" in r.stderr:
-        pytest.skip("autopilot has no mission protocol yet")
     assert r.returncode == 0, r.stderr
     back = tmp_path / "back.wpl"
     r = gs("mission", "download", str(back), link=stack.link)
@@ -182,8 +168,6 @@ def stack_home_alt(stack) -> float:
 
 def test_param_set_and_get(stack) -> None:
     r = gs("param", "set", "MIS_TAKEOFF_ALT", "4.5", link=stack.link, gtimeout=3)
-    if r.returncode != 0 and "no PARAM_VALUE" in r.stderr:
-        pytest.skip("autopilot has no parameter protocol yet")
     assert r.returncode == 0, r.stderr
     r = gs("param", "get", "MIS_TAKEOFF_ALT", link=stack.link)
     assert r.returncode == 0 and "MIS_TAKEOFF_ALT = 4.5" in r.stdout, r.stdout + r.stderr
@@ -203,13 +187,8 @@ def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
         tlog = Path(str(out) + ".tlog")
         stack.wait(lambda: tlog.exists() and tlog.stat().st_size > 0, 15, "the recorder")
         # The recorder holds the GCS port: this gs talks to the autopilot's own GCS port.
-        link2 = None
-        if "--gcs-bind" in autopilot_flags(sys.executable):
-            link2 = f"udpout:127.0.0.1:{stack.cfg.vehicle_gcs_port}"
-        else:
-            pytest.skip("autopilot has no second GCS port yet")
+        link2 = f"udpout:127.0.0.1:{stack.cfg.vehicle_gcs_port}"
         r = gs("trajectory", "circle", "--size", "1", "--duration", "6", "--wait", link=link2)
-        skip_if_unsupported(r)
         assert r.returncode == 0, r.stderr
         assert "trajectory done" in r.stdout
         assert "AUTO.TRAJECTORY" in stack.sources or "circle" in stack.sources, stack.sources
@@ -244,7 +223,6 @@ def test_watch_shows_live_telemetry(stack) -> None:
 
 def test_hold_then_land(stack) -> None:
     r = gs("hold", link=stack.link)
-    skip_if_unsupported(r)
     assert r.returncode == 0, r.stderr
     r = gs("land", "--wait", link=stack.link)
     assert r.returncode == 0, r.stderr
