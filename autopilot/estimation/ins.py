@@ -64,6 +64,7 @@ class InsEstimator:
         self.kf_d.q_c = p.baro_offset_noise_m_rts**2
         self.decl_rad = math.radians(p.mag_declination_deg)
         self.aligned = False
+        self._truth_q: tuple[float, float, float, float] | None = None
         self.pos_ready = False
         self.baro_ready = False
         self.align_usec = -1
@@ -143,6 +144,11 @@ class InsEstimator:
         mag_ok = flags & HIL_SENSOR_MAG == HIL_SENSOR_MAG and math.isfinite(sum(mag))
         if flags & HIL_SENSOR_MAG and not mag_ok:
             self.counters["rejected_nonfinite"] += 1
+        if not self.aligned and self._truth_q is not None:
+            self.att.reset(self._truth_q)  # the experiment's known initial attitude
+            self.aligned = True
+            self.align_usec = self.last_imu_usec = t
+            return
         if not self.aligned:
             fn = math.sqrt(fx * fx + fy * fy + fz * fz)
             # in free fall (or a bad sample) the accelerometer says nothing about the tilt
@@ -385,7 +391,9 @@ class InsEstimator:
 
     # ------------------------------------------------------------------ unused inputs
     def on_state_quaternion(self, m: StateQuaternionMeasurement) -> None:
-        return None
+        # Kept only to align on (ekf.initial_attitude = "truth"), never fused.
+        if not self.aligned and self.params.ekf.initial_attitude == "truth":
+            self._truth_q = m.q_ned_frd
 
     def on_odometry(self, m: OdometryMeasurement) -> None:
         return None

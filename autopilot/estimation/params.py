@@ -104,6 +104,15 @@ class EkfParams:
     """The sensor-based estimator: attitude filter + Kalman filter on position/velocity."""
 
     # attitude (complementary filter on SO(3), Mahony-type, GPS-aided tilt)
+    initial_attitude: str = field(
+        default="sensors",
+        metadata=spec(
+            choices=("sensors", "truth"),
+            doc="align on accel+mag at rest (sensors), or take the first HIL_STATE_QUATERNION "
+            "(truth: experiments that start in the air, like the paper's, where a falling "
+            "vehicle gives the accelerometer nothing to align on); sensors only afterwards",
+        ),
+    )
     att_kp: float = field(
         default=0.6, metadata=spec(doc="tilt correction gain", min=0.0, unit="rad/s per rad")
     )

@@ -180,7 +180,8 @@ class FlightLogic:
     ) -> tuple[bool, str]:
         """Fly a library trajectory.
 
-        absolute=True flies its coordinates as given (experiments: the paper's run from t = 0).
+        absolute=True flies its coordinates and its clock as given (experiments: the paper's run,
+        whose reference is xi_d(t) of the plant's time t).
         Otherwise its coordinates are offsets from `origin_enu` (m, local ENU); a NaN or missing
         component is chosen so the trajectory starts where the reference is now, and the
         library's blend removes any remaining jump in velocity, acceleration and yaw."""
@@ -198,7 +199,9 @@ class FlightLogic:
                 traj = BlendedStart(Shifted(traj, shift), self._ref)  # type: ignore[arg-type]
         except (KeyError, ValueError, TypeError) as e:
             return False, f"Trajectory denied: {e}"
-        self._traj, self._traj_t0, self._traj_name = traj, self._t, name
+        # Absolute: its own time too (t = 0 at the plant's t = 0), as the paper's reference.
+        t0 = 0.0 if absolute else self._t
+        self._traj, self._traj_t0, self._traj_name = traj, t0, name
         self._segment, self._offboard = None, None
         self.mode = "AUTO.TRAJECTORY"
         if self.landed_state == LANDED_ON_GROUND:
