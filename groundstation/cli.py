@@ -209,8 +209,7 @@ def takeoff(
         commands.takeoff(lk, alt)
         out.print("takeoff accepted")
         if wait:
-            commands.wait_mode(lk, "AUTO.TAKEOFF", 5.0)
-            commands.wait_mode(lk, "AUTO.LOITER", max(60.0, lk.timeout_s))
+            commands.wait_takeoff_done(lk, max(60.0, lk.timeout_s))
             out.print("holding")
 
     with_link(ctx, run)

@@ -214,6 +214,30 @@ def wait_trajectory(
     raise GsError(f"trajectory not finished within {timeout_s:g} s (progress {prog:.0%})")
 
 
+LANDED_IN_AIR = 2
+
+
+def wait_takeoff_done(link: VehicleLink, timeout_s: float):
+    """After an accepted takeoff: until the vehicle holds in the air (AUTO.LOITER with
+    EXTENDED_SYS_STATE in air, or AUTO.LOITER after AUTO.TAKEOFF was seen). A short climb
+    can be over between two 1 Hz heartbeats, so AUTO.TAKEOFF itself may never be seen."""
+    seen = [False]
+
+    def done(m) -> bool:
+        mode = mode_name(m)
+        seen[0] = seen[0] or mode == "AUTO.TAKEOFF"
+        ext = link.last.get("EXTENDED_SYS_STATE")
+        in_air = ext is not None and ext.landed_state == LANDED_IN_AIR
+        if not is_armed(m):
+            raise Rejected("vehicle disarmed during the takeoff")
+        return mode == "AUTO.LOITER" and (seen[0] or in_air)
+
+    hb = link.wait_for(done, "HEARTBEAT", timeout_s)
+    if hb is None:
+        raise GsError(f"takeoff not finished within {timeout_s:g} s")
+    return hb
+
+
 def wait_mode(link: VehicleLink, name: str, timeout_s: float):
     hb = link.wait_for(lambda m: mode_name(m) == name, "HEARTBEAT", timeout_s)
     if hb is None:

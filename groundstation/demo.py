@@ -191,8 +191,7 @@ def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict
         commands.arm(lk, wait_s=timeout_s)
         step(f"taking off to {cfg.takeoff_alt_m:g} m")
         commands.takeoff(lk, cfg.takeoff_alt_m)
-        commands.wait_mode(lk, "AUTO.TAKEOFF", 5.0)
-        commands.wait_mode(lk, "AUTO.LOITER", 120.0)
+        commands.wait_takeoff_done(lk, 120.0)
         lk.drain(2.0)  # settle in the hover: the paper trajectory starts from rest
         for name in ("paper", cfg.second):
             step(f"trajectory {name}")

@@ -413,3 +413,16 @@ def test_negative_numbers_are_values_not_options(args) -> None:
     r = CliRunner().invoke(app, ["--link", link, "--timeout", "0.3", *args])
     assert r.exit_code == 1, r.output  # parsed (2 would be a usage error); no vehicle there
     assert "no vehicle heartbeat" in r.output
+
+
+def test_takeoff_done_even_when_the_climb_falls_between_heartbeats(pair) -> None:
+    """The fake vehicle's heartbeats never show AUTO.TAKEOFF: it is in the air and holding
+    by the next one. Without EXTENDED_SYS_STATE in air, the wait times out instead."""
+    link, veh = pair(lambda v, m: None)
+    veh.base_mode = 1 | 128  # armed, AUTO.LOITER
+    with pytest.raises(GsError, match="takeoff not finished"):
+        commands.wait_takeoff_done(link, 0.6)  # on the ground: no extended state in air
+    veh.mav.extended_sys_state_send(0, 2)  # MAV_LANDED_STATE_IN_AIR
+    t0 = time.monotonic()
+    commands.wait_takeoff_done(link, 2.0)
+    assert time.monotonic() - t0 < 0.5  # the next heartbeat (5 Hz) ends it
