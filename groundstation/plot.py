@@ -272,17 +272,19 @@ def _shade(ax, segs: list[tuple[str, float, float]], label: bool = False) -> Non
                     va="bottom", fontsize=7, color="0.35")  # fmt: skip
 
 
-def _robust_ylim(ax, *arrays: np.ndarray) -> None:
+def _robust_ylim(ax, data: np.ndarray, keep: tuple[float, float] | None = None) -> None:
     """Zoom on the bulk of the data when a few samples (ground contact at touch-down, the
-    first transient) would flatten everything else; the metrics still count them."""
-    v = np.concatenate([np.ravel(a) for a in arrays if a is not None and np.size(a)])
+    first transient) would flatten everything else; `keep` (the saturation lines) always
+    stays in view. The metrics still count every sample."""
+    v = np.ravel(data)
     v = v[np.isfinite(v)]
     if v.size < 10:
         return
     lo, hi = np.percentile(v, [0.5, 99.5])
-    full = v.max() - v.min()
-    if full > 3.0 * max(hi - lo, 1e-9):
-        pad = 0.25 * max(hi - lo, 1e-3)
+    if keep is not None:
+        lo, hi = min(lo, keep[0]), max(hi, keep[1])
+    if v.max() - v.min() > 1.5 * max(hi - lo, 1e-9):
+        pad = 0.1 * max(hi - lo, 1e-3)
         ax.set_ylim(lo - pad, hi + pad)
         ax.text(0.005, 0.02, "y zoomed on 99 % of samples", transform=ax.transAxes,
                 fontsize=6, color="0.4")  # fmt: skip
@@ -376,7 +378,7 @@ def plot_log(log: Path, out_dir: Path | None = None) -> PlotResult:
                 ax.plot(f.u_cmd.t, uc, "0.6", lw=0.8, label="commanded (clipped at 30)")
             ax.plot(f.u_app.t, f.u_app.y[:, i], "C0", lw=1.0, label="applied")
             if i > 0 and f.u_cmd is not None:
-                _robust_ylim(ax, f.u_cmd.y[:, i], np.array([-9.0, 9.0]))
+                _robust_ylim(ax, f.u_cmd.y[:, i], (-wire.MOMENT_MAX, wire.MOMENT_MAX))
             if i == 0:
                 ax.axhline(wire.THRUST_MAX_N, color="r", ls=":", lw=1.0, label="9 N limit")
                 ax.axhline(0.0, color="r", ls=":", lw=1.0)
