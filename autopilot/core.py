@@ -64,6 +64,9 @@ CAPABILITIES = (
 )
 ARM_FORCE_MAGIC = 21196
 HIL_SENSOR_RESET = 1 << 31
+HIL_STATE_QUATERNION_ID = 115
+# What each estimator needs decoded from the plant link (others are skipped undecoded).
+PLANT_MESSAGES = {"ekf": {0, 107, 113}, "mocap": {0, 107, 113, 331}, "truth": {0, 107, 113, 115}}
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
 
@@ -220,13 +223,7 @@ class Autopilot:
         elif kind == "HIL_STATE_QUATERNION":
             m = plant_codec.state_from_hil_state_quaternion(msg)
             self.estimator.on_state_quaternion(m)
-            if self.truth is None and self.truth_factory is not None:
-                origin = self.estimator.origin
-                if origin is not None:
-                    self.truth = self.truth_factory(origin)
-            if self.truth is not None:
-                self.truth.on_state_quaternion(m)
-                self._truth_seen = True
+            self._on_truth(m)
         elif kind == "ODOMETRY":
             self.estimator.on_odometry(plant_codec.odometry_from_msg(msg))
 
@@ -331,7 +328,23 @@ class Autopilot:
             ),
         )
 
+    def _on_truth(self, m) -> None:
+        if self.truth is None and self.truth_factory is not None:
+            origin = self.estimator.origin
+            if origin is not None:
+                self.truth = self.truth_factory(origin)
+        if self.truth is not None:
+            self.truth.on_state_quaternion(m)
+            self._truth_seen = True
+
     def _truth(self) -> VehicleState | None:
+        # When the estimator does not use HIL_STATE_QUATERNION the link skips decoding it
+        # each step; decode the latest one only now, at the telemetry rate.
+        decode_latest = getattr(self.plant, "decode_latest", None)
+        if decode_latest is not None:
+            msg = decode_latest(HIL_STATE_QUATERNION_ID)
+            if msg is not None:
+                self._on_truth(plant_codec.state_from_hil_state_quaternion(msg))
         return None if self.truth is None or not self._truth_seen else self.truth.state()
 
     def close(self) -> None:

@@ -71,6 +71,10 @@ class UdpServerLink:
         self.bad_packets = 0
         self.received = 0
         self.send_errors = 0
+        # Message ids to decode (None: all). The plant link sets it: every step brings four
+        # frames and the estimator in use needs only some of them.
+        self.wanted: set[int] | None = None
+        self.latest_raw: dict[int, bytes] = {}
         self.last_rx_wall: float | None = None
 
     def targets(self) -> list[Addr]:
@@ -96,6 +100,11 @@ class UdpServerLink:
             except OSError:
                 continue  # e.g. ICMP port unreachable from an earlier send
             now = time.monotonic()
+            if self.wanted is not None:
+                data = self._keep_wanted(data)
+                if not data:
+                    self.clients[addr] = self.last_rx_wall = now
+                    continue
             try:
                 msgs = self.mav.parse_buffer(data) or []
             except Exception:
@@ -116,9 +125,56 @@ class UdpServerLink:
                 self.last_rx_wall = now
         return out
 
+    def _keep_wanted(self, data: bytes) -> bytes:
+        """Drop whole frames whose message id is not wanted, before the (costly) decode; keep
+        the latest raw frame of each dropped id for `decode_latest`. A datagram that does not
+        split into whole frames goes to the full parser untouched (it counts the damage)."""
+        frames_ = split_frames(data)
+        if frames_ is None:
+            return data
+        keep = [f for mid, f in frames_ if mid in self.wanted]  # type: ignore[operator]
+        for mid, f in frames_:
+            if mid not in self.wanted:  # type: ignore[operator]
+                self.latest_raw[mid] = f
+        return b"".join(keep) if len(keep) != len(frames_) else data
+
+    def decode_latest(self, msgid: int):
+        """The latest frame of a message id that `wanted` filtered out, decoded (or None)."""
+        raw = self.latest_raw.pop(msgid, None)
+        if raw is None:
+            return None
+        try:
+            msgs = self.mav.parse_buffer(raw) or []
+        except Exception:
+            self._reset_parser()
+            return None
+        return next((m for m in msgs if m.get_type() != "BAD_DATA"), None)
+
     def _reset_parser(self) -> None:
         self.mav.buf = bytearray()
         self.mav.buf_index = 0
 
     def close(self) -> None:
         self.sock.close()
+
+
+def split_frames(data: bytes) -> list[tuple[int, bytes]] | None:
+    """A datagram as whole MAVLink frames [(msgid, frame bytes)], or None if it is not a
+    sequence of whole frames (then only the full parser can say what it is)."""
+    out = []
+    i, n = 0, len(data)
+    while i < n:
+        magic = data[i]
+        if magic == 0xFD and i + 10 <= n:  # MAVLink 2: 10-byte header, 2 CRC, 13 signature
+            size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+            msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        elif magic == 0xFE and i + 6 <= n:  # MAVLink 1
+            size = 8 + data[i + 1]
+            msgid = data[i + 5]
+        else:
+            return None
+        if i + size > n:
+            return None
+        out.append((msgid, data[i : i + size]))
+        i += size
+    return out
