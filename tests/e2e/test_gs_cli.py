@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.link import port_in_use
 from groundstation.record import TelemetrySubscriber
 from groundstation.sitl import Sitl, SitlConfig
 from tests.conftest import free_tcp_port, free_udp_port
@@ -28,15 +29,28 @@ pytestmark = pytest.mark.e2e
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _fallback_sysid() -> int:
+    """A system id whose PX4-style GCS port (18570 + sysid - 1) is free here, so the stack's
+    autopilot listens exactly where a second gs falls back to by default."""
+    for sysid in range(2, 250):
+        if not port_in_use("127.0.0.1", 18570 + sysid - 1):
+            return sysid
+    raise RuntimeError("no free port in 18571..18818")
+
+
+SYSID = _fallback_sysid()
+
+
 class Stack:
     def __init__(self, tmp: Path) -> None:
         self.cfg = SitlConfig(
+            sysid=SYSID,
             scenario="hover",
             seed=2,
             plant_port=free_udp_port(),
             gcs_port=free_udp_port(),
             api_port=None,
-            gcs_bind_port=free_udp_port(),
+            gcs_bind_port=None,  # 18570 + sysid - 1
             api_bind_port=free_udp_port(),
             zenoh_port=free_tcp_port(),
             log_dir=tmp / "logs",
@@ -46,7 +60,7 @@ class Stack:
         self.latest: dict[str, dict] = {}
         self.sources: list[str] = []
         self._lock = threading.Lock()
-        self.z = TelemetrySubscriber(1, connect=[self.cfg.zenoh_endpoint], callback=self._on)
+        self.z = TelemetrySubscriber(SYSID, connect=[self.cfg.zenoh_endpoint], callback=self._on)
 
     def _on(self, key: str, doc: dict) -> None:
         topic = key.rsplit("/", 1)[-1]
@@ -79,7 +93,7 @@ class Stack:
 
 def gs(*args: str, link: str | None = None, timeout: float = 90.0, gtimeout: float = 10.0):
     env = dict(os.environ, MAVLINK20="1", COLUMNS="160")
-    cmd = [sys.executable, "-m", "groundstation", "--timeout", str(gtimeout)]
+    cmd = [sys.executable, "-m", "groundstation", "--sysid", str(SYSID), "--timeout", str(gtimeout)]
     if link:
         cmd += ["--link", link]
     return subprocess.run(
@@ -137,7 +151,8 @@ def test_goto_north_east_up(stack) -> None:
 def test_offboard_setpoints_from_stdin(stack) -> None:
     env = dict(os.environ, MAVLINK20="1")
     r = subprocess.run(
-        [sys.executable, "-m", "groundstation", "--link", stack.link, "offboard", "-",
+        [sys.executable, "-m", "groundstation", "--sysid", str(SYSID), "--link", stack.link,
+         "offboard", "-",
          "--hold", "1.5"],
         input="1 0 3\n1 -1 3.5  # north east up\n",
         capture_output=True, text=True, timeout=60, cwd=ROOT, env=env,
@@ -178,7 +193,7 @@ def test_param_set_and_get(stack) -> None:
 def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
     out = tmp_path / "rec"
     rec = subprocess.Popen(
-        [sys.executable, "-m", "groundstation", "--link", stack.link,
+        [sys.executable, "-m", "groundstation", "--sysid", str(SYSID), "--link", stack.link,
          "--zenoh-connect", stack.cfg.zenoh_endpoint, "record", str(out)],
         cwd=ROOT, env=dict(os.environ, MAVLINK20="1"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -186,10 +201,11 @@ def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
     try:
         tlog = Path(str(out) + ".tlog")
         stack.wait(lambda: tlog.exists() and tlog.stat().st_size > 0, 15, "the recorder")
-        # The recorder holds the GCS port: this gs talks to the autopilot's own GCS port.
-        link2 = f"udpout:127.0.0.1:{stack.cfg.vehicle_gcs_port}"
-        r = gs("trajectory", "circle", "--size", "1", "--duration", "6", "--wait", link=link2)
+        # The recorder holds the GCS port: this gs finds it taken and falls back, by itself,
+        # to the autopilot's own GCS port 18570 + sysid - 1.
+        r = gs("trajectory", "circle", "--size", "1", "--duration", "6", "--wait", link=stack.link)
         assert r.returncode == 0, r.stderr
+        assert f"talking to the vehicle on udpout:127.0.0.1:{18570 + SYSID - 1}" in r.stderr
         assert "trajectory done" in r.stdout
         assert "AUTO.TRAJECTORY" in stack.sources or "circle" in stack.sources, stack.sources
         assert stack.get("status").get("mode") in ("hold", "AUTO.LOITER")
