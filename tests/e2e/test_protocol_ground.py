@@ -252,9 +252,10 @@ def _upload(st: Station, items: list[tuple[int, int, float, float, float]]):
     end = time.monotonic() + 10
     served = c
     while time.monotonic() < end:
-        got = st.since(served, ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
-        served = st.cursor() if got else served
-        for m in got:
+        new = st.since(served)
+        served += len(new)
+        kinds = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        for m in (m for m in new if m.get_type() in kinds):
             if m.get_type() == "MISSION_ACK":
                 return m
             seq = m.seq

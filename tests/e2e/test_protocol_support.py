@@ -186,7 +186,8 @@ class Station:
 class Setpoints:
     """SET_POSITION_TARGET_LOCAL_NED position setpoints streamed at `hz` from a thread."""
 
-    POSITION_ONLY = 0b0000_1111_1111_1000  # use x, y, z; ignore velocity, accel, yaw, yaw rate
+    # use x, y, z; ignore velocity, acceleration, yaw, yaw rate (bit 9, FORCE_SET, clear)
+    POSITION_ONLY = 0b1101_1111_1000
 
     def __init__(self, st: Station, hz: float = 10.0) -> None:
         self.st, self.period = st, 1.0 / hz
@@ -269,8 +270,12 @@ def takeoff(st: Station, alt_above_home_m: float = 2.0, timeout: float = 40.0):
     ack = st.command(NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                      home.altitude / 1000.0 + alt_above_home_m)  # fmt: skip
     assert ack.result == ACCEPTED, ack
+    z = home.z - alt_above_home_m
     st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == IN_AIR, timeout)
-    st.wait("LOCAL_POSITION_NED", lambda m: abs(m.z - (home.z - alt_above_home_m)) < 0.1, timeout)
+    # The climb is over when the reference rests at the altitude, and the vehicle is there.
+    st.wait("POSITION_TARGET_LOCAL_NED", lambda m: abs(m.z - z) < 1e-3 and abs(m.vz) < 1e-3,
+            timeout)  # fmt: skip
+    st.wait("LOCAL_POSITION_NED", lambda m: abs(m.z - z) < 0.1, timeout)
     return home
 
 
