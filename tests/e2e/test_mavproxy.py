@@ -1,0 +1,135 @@
+"""MAVProxy (1.8.75, console only, no GUI modules), written by others, driven through its
+stdin against the real processes in lockstep: a mode change (`long DO_SET_MODE`, since
+MAVProxy's own `mode NAME` does not know PX4's names), `arm throttle`, `takeoff 2`, and
+`param set` of a gain read back through the protocol.
+
+MAVProxy talks on the API link; our recording ground station on the GCS link checks each
+effect on the vehicle (HEARTBEAT, LOCAL_POSITION_NED, PARAM_VALUE).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from quadsil import px4modes
+from tests.conftest import free_udp_port
+from tests.e2e.test_protocol_support import ARMED_FLAG, IN_AIR, Station, vehicle
+from tests.support.procs import wait_for
+
+pytestmark = pytest.mark.e2e
+
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+MODE = {name: m.custom_mode for name, m in px4modes.MODES.items()}
+
+
+class MavProxy:
+    """mavproxy.py as a child process: commands on stdin, output collected by a thread."""
+
+    def __init__(self, port: int, cwd: Path) -> None:
+        env = dict(os.environ, MAVLINK20="1", HOME=str(cwd), PYTHONUNBUFFERED="1")
+        self.p = subprocess.Popen(
+            [sys.executable, str(MAVPROXY), "--master", f"udpin:127.0.0.1:{port}"],
+            cwd=cwd,  # mav.tlog and mav.parm land here, not in the repository
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def send(self, line: str) -> None:
+        assert self.p.stdin is not None and self.p.poll() is None, self.output
+        self.p.stdin.write(line + "\n")
+        self.p.stdin.flush()
+
+    def wait_output(self, fragment: str, timeout: float = 10.0) -> None:
+        wait_for(lambda: fragment in self.output, timeout, f"MAVProxy printing {fragment!r}")
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            try:
+                self.send("exit")
+                self.p.wait(5)
+            except (subprocess.TimeoutExpired, OSError, AssertionError):
+                self.p.kill()
+                self.p.wait(5)
+        self._t.join(2)
+
+
+@pytest.mark.skipif(
+    not MAVPROXY.exists() or shutil.which("true") is None, reason="MAVProxy not installed"
+)
+def test_mavproxy_mode_arm_takeoff_param_set(tmp_path) -> None:
+    api_port = free_udp_port()
+    with vehicle(tmp_path, api_port=api_port) as v:
+        st: Station = v.st
+        # Pre-arm checks pass once the estimator has converged.
+        st.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & 0x10000000, 40)
+        mp = MavProxy(api_port, tmp_path)
+        try:
+            mp.wait_output("online system 1", 30)
+            try:
+                _drive(mp, st)
+            except (AssertionError, TimeoutError) as e:
+                raise AssertionError(f"{e}\n--- MAVProxy ---\n{mp.output[-3000:]}") from e
+        finally:
+            mp.stop()
+        assert v.ap.alive(), v.output()
+
+
+def _drive(mp: MavProxy, st: Station) -> None:
+    c = st.cursor()
+    mp.send("long DO_SET_MODE 1 3 0")  # POSCTL
+    st.wait("HEARTBEAT", lambda m: m.custom_mode == MODE["POSCTL"], 5, c)
+    mp.send("long DO_SET_MODE 1 4 3")  # AUTO.LOITER
+    st.wait("HEARTBEAT", lambda m: m.custom_mode == MODE["AUTO.LOITER"], 5, c)
+    mp.wait_output("DO_SET_MODE: ACCEPTED", 5)
+
+    mp.send("arm throttle")
+    st.wait("HEARTBEAT", lambda m: m.base_mode & ARMED_FLAG, 10, c)
+    st.command(512, 242)  # REQUEST_MESSAGE HOME_POSITION
+    home = st.latest("HOME_POSITION")
+
+    # MAVProxy sends NAV_TAKEOFF with param7 = 2 (m AMSL to PX4): below home +
+    # MIS_TAKEOFF_ALT (2.5 m), so PX4 (and we) take off to that minimum, and say so.
+    c = st.cursor()
+    mp.send("takeoff 2")
+    st.wait_text("minimum takeoff altitude", c, 10)
+    st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == IN_AIR, 30, c)
+    st.wait("LOCAL_POSITION_NED", lambda m: abs(m.z - (home.z - 2.5)) < 0.1, 30, c)
+
+    # MAVProxy tries MAVLink FTP first (not supported, not claimed), then PARAM_REQUEST_LIST.
+    wait_for(lambda: re.search(r"Received \d+ parameters", mp.output), 30, "MAVProxy params")
+    old = st.param_read("FT_K1_X").param_value
+    assert old != pytest.approx(2.5)
+    mp.send("param set FT_K1_X 2.5")
+    wait_for(
+        lambda: st.param_read("FT_K1_X").param_value == pytest.approx(2.5),
+        10,
+        "FT_K1_X = 2.5 read back",
+        poll=0.3,
+    )
+    # ... and the vehicle still holds its altitude with the new gain, in flight.
+    time.sleep(1.0)
+    assert abs(st.latest("LOCAL_POSITION_NED").z - (home.z - 2.5)) < 0.15
