@@ -19,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from autopilot import telemetry_schema as schema
 from autopilot.flight import offboard
 from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, Event, FlightLogic
@@ -38,17 +40,9 @@ from autopilot.params import AutopilotParams
 from autopilot.types import ControlOutput, Inputs, VehicleState
 from quadsil import frames, px4modes
 
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_REPOSITION = 192
-MAV_CMD_MISSION_START = 300
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
-MAV_CMD_USER_1 = 31010  # quadsil: fly a library trajectory
+# Command ids from pymavlink's common dialect (one source for the numbers);
+# MAV_CMD_USER_1 (31010) is quadsil's "fly a library trajectory".
+MAV_CMD_USER_1 = mavlink2.MAV_CMD_USER_1
 # MAV_FRAME_GLOBAL(_INT), _RELATIVE_ALT(_INT), _TERRAIN_ALT(_INT). The simulated ground is flat
 # at home altitude, so terrain-relative altitudes are home-relative.
 GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
@@ -111,6 +105,7 @@ class Autopilot:
     _last_sensor_usec: int = -1
     _next_tick_s: float = 0.0
     _last_sensor_wall: float | None = None
+    _last_sensor_rx: float = 0.0  # perf_counter at the last HIL_SENSOR (deadline accounting)
     _u_applied: Inputs = ZERO_U
     _motors_on: bool = False
     _last_out: ControlOutput | None = None
@@ -239,6 +234,13 @@ class Autopilot:
             msg.fields_updated & HIL_SENSOR_RESET and self._last_sensor_usec >= 0
         ):
             self._on_time_jump(usec)
+        elif not self.lockstep and self._last_sensor_usec >= 0:
+            # Real time: a sample arriving more than one control period later than the plant's
+            # own clock says it should, after the previous one, is a missed deadline.
+            late_s = (t_rx - self._last_sensor_rx) - (usec - self._last_sensor_usec) * 1e-6
+            if late_s > self.period_s:
+                self.counters.deadline_misses += 1
+        self._last_sensor_rx = t_rx
         self._last_sensor_usec = usec
         self._last_sensor_wall = time.monotonic()
         self.counters.sensors += 1
@@ -500,16 +502,16 @@ class Autopilot:
     @property
     def _handlers(self) -> dict[int, Callable[[GcsEndpoint, list[float], int], tuple[int, str]]]:
         return {
-            MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
-            MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
-            MAV_CMD_NAV_LAND: self._cmd_land,
-            MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_rtl,
-            MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
-            MAV_CMD_DO_REPOSITION: self._cmd_reposition,
-            MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
-            MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
-            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
-            MAV_CMD_MISSION_START: self._cmd_mission_start,
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            mavlink2.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mavlink2.MAV_CMD_NAV_LAND: self._cmd_land,
+            mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_rtl,
+            mavlink2.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mavlink2.MAV_CMD_DO_REPOSITION: self._cmd_reposition,
+            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
+            mavlink2.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
+            mavlink2.MAV_CMD_MISSION_START: self._cmd_mission_start,
             MAV_CMD_USER_1: self._cmd_trajectory,
         }
 

@@ -13,29 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from autopilot.trajectory.waypoints import quintic_coeffs, quintic_eval
 from autopilot.types import Reference, Vec3
-
-
-def quintic_coeffs(
-    p0: float, v0: float, a0: float, p1: float, v1: float, a1: float, T: float
-) -> tuple[float, float, float, float, float, float]:
-    """Coefficients c0..c5 of p(t) = sum c_i t^i meeting (p, v, a) at t = 0 and t = T."""
-    d = p1 - p0
-    T2, T3 = T * T, T * T * T
-    c3 = (20 * d - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T2) / (2 * T3)
-    c4 = (-30 * d + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T2) / (2 * T3 * T)
-    c5 = (12 * d - 6 * (v1 + v0) * T - (a0 - a1) * T2) / (2 * T3 * T2)
-    return (p0, v0, a0 / 2.0, c3, c4, c5)
-
-
-def quintic_eval(c: tuple[float, ...], t: float) -> tuple[float, float, float, float]:
-    """(p, v, a, jerk) of the quintic at t."""
-    c0, c1, c2, c3, c4, c5 = c
-    p = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
-    v = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
-    a = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
-    j = 6 * c3 + t * (24 * c4 + t * 60 * c5)
-    return p, v, a, j
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,10 @@ import math
 
 import pytest
 
-from autopilot.flight.governor import Limits, Segment, quintic_coeffs, quintic_eval
+from autopilot.flight.governor import Limits, Segment
 from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, FlightLogic
 from autopilot.params import FlightParams
+from autopilot.trajectory.waypoints import quintic_coeffs, quintic_eval
 from autopilot.types import Reference, VehicleState
 
 LIM = Limits(2.0, 1.0, 1.0, 1.0, 0.7, 1.0)
