@@ -39,6 +39,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-connect", action="append", help="zenoh endpoint to connect to")
     p.add_argument("--no-zenoh", action="store_true", help="no telemetry session")
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    p.add_argument("--cpu", type=int, help="pin the loop thread to this CPU (Linux)")
+    p.add_argument(
+        "--priority", type=int, help="SCHED_FIFO priority 1..99 of the loop thread, if allowed"
+    )
+    p.add_argument("--timing-json", type=Path, help="write the run's timing + histograms here")
     return p
 
 
@@ -61,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    _schedule(args.cpu, args.priority)  # after build(): zenoh's threads keep normal priority
     mode = "real time" if args.realtime else "lockstep"
     print(
         f"autopilot: sysid {args.sysid}, plant {args.plant}, gcs {args.gcs}, api {args.api}, "
@@ -73,7 +79,82 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         ap.close()
         print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
+        _report_timing(ap, args.timing_json)
     return 0
+
+
+def _schedule(cpu: int | None, priority: int | None) -> None:
+    """Pin the calling (loop) thread and raise it to SCHED_FIFO where the system allows it;
+    say clearly when it does not, and run on regardless."""
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            print(f"autopilot: loop pinned to CPU {cpu}", flush=True)
+        except (OSError, AttributeError, ValueError) as e:
+            print(f"autopilot: cannot pin to CPU {cpu}: {e}", file=sys.stderr, flush=True)
+    if priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            print(f"autopilot: loop at SCHED_FIFO priority {priority}", flush=True)
+        except (OSError, AttributeError, ValueError) as e:
+            print(
+                f"autopilot: cannot use SCHED_FIFO {priority} ({e}); needs root or "
+                "CAP_SYS_NICE (or an rtprio limit): running at normal priority",
+                file=sys.stderr,
+                flush=True,
+            )
+            return
+        _schedule_helpers(cpu, max(1, priority - 1))
+
+
+def _schedule_helpers(cpu: int | None, priority: int) -> None:
+    """The other Python threads (the telemetry worker) share the GIL with the loop. Left at
+    normal priority, other load preempts them while they hold it and the loop stalls for
+    milliseconds (priority inversion, measured in docs/timing.md); so they follow the loop's
+    CPU one FIFO step below it, and a waiting loop gets the GIL after 0.2 ms, not 5 ms."""
+    import threading
+
+    sys.setswitchinterval(0.0002)
+    for th in threading.enumerate():
+        tid = th.native_id
+        if th is threading.main_thread() or tid is None:
+            continue
+        try:
+            if cpu is not None:
+                os.sched_setaffinity(tid, {cpu})
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as e:
+            print(f"autopilot: thread {th.name}: {e}", file=sys.stderr, flush=True)
+
+
+def _finite(x):
+    """JSON-safe copy: NaN/inf (empty figures) become null."""
+    if isinstance(x, float):
+        return x if x == x and abs(x) != float("inf") else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _report_timing(ap, path: Path | None) -> None:
+    """`autopilot: timing {json}` on stdout (as simplant's stats line); with a path, the same
+    plus the counters and every figure's run histogram [[lower_us, upper_us, count], ...]."""
+    import json
+
+    if ap.timing is None:
+        return
+    rep = ap.timing.report()
+    rep["lockstep"] = ap.lockstep
+    rep["counters"] = ap.counters.as_dict()
+    print("autopilot: timing " + json.dumps(_finite(rep)), flush=True)
+    if path is not None:
+        rep["histograms"] = {f: s.histogram() for f, s in ap.timing.stats.items()}
+        try:
+            path.write_text(json.dumps(_finite(rep)))
+        except OSError as e:
+            print(f"autopilot: cannot write {path}: {e}", file=sys.stderr, flush=True)
 
 
 def build(args: argparse.Namespace):
