@@ -59,7 +59,8 @@ def _landed_states(st: Station, c: int) -> list[int]:
 
 def test_flight_fields_offboard_and_stale_stream(tmp_path) -> None:
     sections = {
-        "failsafe": {"offboard_loss_timeout_s": 0.5, "offboard_loss_land_s": 3.0},
+        # COM_OF_LOSS_T at PX4's 1 s (wall): a loaded machine can stall our 10 Hz stream.
+        "failsafe": {"offboard_loss_timeout_s": 1.0, "offboard_loss_land_s": 3.0},
         # AUTO.TAKEOFF lasts ~0.6 s of wall time in lockstep: 20 Hz heartbeats to see it.
         "streams": {"heartbeat_hz": 20.0},
         **LOW_TAKEOFF_ALT,
@@ -164,8 +165,8 @@ def _offboard_two_points_then_stale(st: Station, home) -> None:
     finally:
         sp.stop()
     t_lost = time.monotonic()
-    # COM_OF_LOSS_T = 0.5 s: hold position (AUTO.LOITER) with a warning...
-    st.wait_text("offboard", c, 5)
+    # COM_OF_LOSS_T = 1 s: hold position (AUTO.LOITER) with a warning...
+    st.wait_text("offboard", c, 6)
     hb = st.wait("HEARTBEAT", lambda m: m.custom_mode == MODE["AUTO.LOITER"], 3, c)
     assert hb.base_mode & ARMED_FLAG
     held = st.latest("LOCAL_POSITION_NED")
