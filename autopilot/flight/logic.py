@@ -331,8 +331,11 @@ class FlightLogic:
                 if mission_land:
                     self.land()
                 else:
+                    # Brake to a stop from the trajectory's last state, as PX4's hold does;
+                    # a target at the last point itself would mean turning back.
                     self.mode = "AUTO.LOITER"
-                    self._start_segment(ref, ref.position_m, ref.yaw_rad)
+                    self._brake()
+                    ref = self._segment.sample(0.0) if self._segment is not None else ref
         elif self._segment is not None:
             tt = t_s - self._segment_t0
             ref = self._segment.sample(tt)

@@ -8,6 +8,7 @@ lockstep), as PX4 does.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,6 +80,7 @@ class GcsEndpoint:
         self.default_hz = {name: hz for name, (hz, _) in streams.STREAMS.items()}
         self.default_hz.update(rates or {})
         self.rates = {name: Rate(hz) for name, hz in self.default_hz.items()}
+        self.build_errors: dict[str, int] = {}
 
     def heartbeat(self, ident: Identity) -> None:
         mode = px4modes.lookup(ident.mode)
@@ -95,7 +97,15 @@ class GcsEndpoint:
             self.heartbeat(ident)
         for name, rate in self.rates.items():
             if rate.due(now_wall):
-                streams.STREAMS[name][1](self.mav, snap)
+                self._build(name, streams.STREAMS[name][1], snap)
+
+    def _build(self, name: str, builder, snap: streams.Snapshot) -> None:
+        # A value out of its field's range (a vehicle falling for minutes, a diverged
+        # estimate) must cost one message, never the autopilot.
+        try:
+            builder(self.mav, snap)
+        except (struct.error, ValueError, OverflowError, TypeError):
+            self.build_errors[name] = self.build_errors.get(name, 0) + 1
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 off, 0 default, > 0 the interval. False: unknown."""
@@ -120,7 +130,7 @@ class GcsEndpoint:
         builder = streams.ON_REQUEST.get(name or "")
         if builder is None:
             return False
-        builder(self.mav, snap)
+        self._build(name or "", builder, snap)
         return True
 
     def ack(self, msg, command: int, result: int, text: str = "") -> None:

@@ -134,8 +134,8 @@ def global_position_int(mav, s: Snapshot) -> None:
         s.time_boot_ms,
         round(lat * 1e7),
         round(lon * 1e7),
-        round(alt * 1000),
-        round(rel * 1000),
+        _i32(alt * 1000),
+        _i32(rel * 1000),
         _i16(vn * 100),
         _i16(ve * 100),
         _i16(vd * 100),
@@ -211,7 +211,11 @@ def autopilot_version(mav, s: Snapshot) -> None:
 
 
 def _i16(v: float) -> int:
-    return max(-32768, min(32767, round(v)))
+    return max(-32768, min(32767, round(v))) if math.isfinite(v) else 0
+
+
+def _i32(v: float) -> int:
+    return max(-(2**31), min(2**31 - 1, round(v))) if math.isfinite(v) else 0
 
 
 Builder = Callable[[Any, Snapshot], None]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -61,7 +62,22 @@ class UdpServerLink:
         self.remote: Addr | None = addr if kind == "udpout" else None
         local = addr if kind == "udpin" else (bind or ("127.0.0.1", 0))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(local)
+        try:
+            self.sock.bind(local)
+        except OSError as e:
+            if kind == "udpin" or local[1] == 0:
+                self.sock.close()
+                raise OSError(
+                    f"{name} link: cannot bind {local[0]}:{local[1]}: {e.strerror}"
+                ) from None
+            # The well-known local port (PX4 SITL's) is taken, e.g. by another autopilot:
+            # still send to the remote, from any port, and say so.
+            self.sock.bind((local[0], 0))
+            print(
+                f"autopilot: {name} link: {local[0]}:{local[1]} is in use; "
+                f"bound {self.sock.getsockname()[1]} instead",
+                file=sys.stderr,
+            )
         self.sock.setblocking(False)
         self.local = self.sock.getsockname()
         self.client_timeout_s = client_timeout_s
