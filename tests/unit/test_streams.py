@@ -13,7 +13,6 @@ from autopilot.mavlink.udp_server import UdpServerLink
 from autopilot.types import Reference, VehicleState
 from quadsil.frames import GeoOrigin
 
-
 HOME = streams.Home((0, 0, 0), 0.0, 47.397742, 8.545594, 488.0)
 
 
