@@ -114,10 +114,13 @@ class Child:
     def output(self) -> str:
         return "\n".join(line for _, line in self.lines)
 
-    def stop_and_reap(self, timeout_s: float = 15.0) -> tuple[float, float]:
-        """SIGINT, bounded wait (then SIGKILL); (CPU seconds of its whole life, reap time)."""
+    def stop_and_reap(
+        self, timeout_s: float = 15.0, signal_first: bool = True
+    ) -> tuple[float, float]:
+        """SIGINT (unless it is to end by itself), bounded wait (then SIGKILL); (CPU seconds of
+        its whole life, from the reaped child's rusage; the reap time)."""
         before = _children_cpu_s()
-        if self.p.poll() is None:
+        if signal_first and self.p.poll() is None:
             self.p.send_signal(signal.SIGINT)
         try:
             self.p.wait(timeout_s)
@@ -141,15 +144,18 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # fields 14, 15 of stat(5)
 
 
-def proc_ctx_switches(pid: int) -> tuple[int, int]:
+def proc_ctx_switches(pid: int) -> tuple[int | None, int | None]:
     """(voluntary, involuntary) context switches of a process's main thread so far."""
-    vol = invol = 0
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("voluntary_ctxt_switches"):
-                vol = int(line.split()[1])
-            elif line.startswith("nonvoluntary_ctxt_switches"):
-                invol = int(line.split()[1])
+    vol = invol = None
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("voluntary_ctxt_switches"):
+                    vol = int(line.split()[1])
+                elif line.startswith("nonvoluntary_ctxt_switches"):
+                    invol = int(line.split()[1])
+    except OSError:
+        pass
     return vol, invol
 
 
@@ -252,11 +258,14 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
         c0 = {"simplant": proc_cpu_s(plant.p.pid), "autopilot": proc_cpu_s(ap.p.pid)}
         sched = {"simplant": policy_of(plant.p.pid), "autopilot": policy_of(ap.p.pid)}
         if cfg.lockstep:
-            plant.p.wait(timeout=max(60.0, 20.0 * seconds))
+            plant_cpu, t_plant = plant.stop_and_reap(max(60.0, 20.0 * seconds), signal_first=False)
+            ctx = {"simplant": (None, None), "autopilot": proc_ctx_switches(ap.p.pid)}
         else:
             time.sleep(max(0.0, t0 + seconds - time.monotonic()))
-        ctx = {"simplant": proc_ctx_switches(plant.p.pid), "autopilot": proc_ctx_switches(ap.p.pid)}
-        plant_cpu, t_plant = plant.stop_and_reap()
+            ctx = {
+                p: proc_ctx_switches(c.p.pid) for p, c in (("simplant", plant), ("autopilot", ap))
+            }
+            plant_cpu, t_plant = plant.stop_and_reap()
         ap_cpu, t_apx = ap.stop_and_reap()
     finally:
         for c in (plant, ap):
