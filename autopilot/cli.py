@@ -266,6 +266,7 @@ def _wire_servers(ap, params, control_params) -> None:
         origin=lambda: ap.estimator.origin,
     )
     ap.flight.mission_progress = ap._on_mission_progress
+    ap.flight.on_landed = ap._on_landed
 
 
 def _addr(hostport: str) -> tuple[str, int] | None:

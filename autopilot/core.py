@@ -277,6 +277,8 @@ class Autopilot:
         health = self._health = self.estimator.health()
         if not health.valid and self.flight.armed:
             self.flight.failsafe_land(f"estimator: {health.reason}")
+        if self.home is None and health.valid and not self.flight.armed:
+            self._set_home()  # PX4: home is the first valid global position, reset at arming
         self._maybe_autostart(health.valid)
         out = self.flight.update(t, state, self._u_applied[0])
         if out.reset_controller:
@@ -634,6 +636,15 @@ class Autopilot:
             return run.trajectory, run.land_seq is not None
 
         return build
+
+    def _on_landed(self) -> None:
+        """Touchdown: a mission ending in NAV_LAND has reached its last item (as PX4)."""
+        run, ms = self._mission_run, self.mission
+        if run is not None and ms is not None and ms.active and run.land_seq is not None:
+            ms.item_reached(run.land_seq, self.gcs)
+        if ms is not None:
+            ms.active = False
+        self._mission_run = None
 
     def _on_mission_progress(self, t_traj: float) -> None:
         run = self._mission_run

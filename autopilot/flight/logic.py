@@ -77,6 +77,7 @@ class FlightLogic:
     _pending_takeoff: bool = False
     mission_progress: Callable[[float], None] | None = None  # called with the trajectory time
     _mission_land: bool = False
+    on_landed: Callable[[], None] | None = None  # called once at touchdown (landing detected)
 
     @property
     def reference(self) -> Reference:
@@ -314,6 +315,8 @@ class FlightLogic:
                 self.mode = "AUTO.LOITER"
                 self._emit(6, "Landing detected")
                 self.disarm(force=True)
+                if self.on_landed is not None:
+                    self.on_landed()
                 return self._out(False, ref, True)
         elif self.mode == "OFFBOARD" and self._offboard is not None:
             sp = self._setpoint or OffboardSetpoint(position_m=self._ref.position_m)
