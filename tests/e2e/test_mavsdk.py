@@ -106,12 +106,6 @@ def test_mavsdk_arm_takeoff_offboard_two_points_land_disarm(tmp_path) -> None:
         assert v.ap.alive(), v.output()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="autopilot bug: HOME_POSITION is only sent once armed; PX4 sets home with the "
-    "first valid global position, so MAVSDK's is_home_position_ok (and health_all_ok) is "
-    "never true before arming",
-)
 def test_mavsdk_health_all_ok_before_arming(tmp_path) -> None:
     api_port = free_udp_port()
     with vehicle(tmp_path, api_port=api_port), mavsdk_system(api_port) as system:

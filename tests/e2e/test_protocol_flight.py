@@ -93,9 +93,10 @@ def test_flight_fields_offboard_and_stale_stream(tmp_path) -> None:
 
 def _check_global_vs_local(st: Station, gh: GeoOrigin, home) -> None:
     c = st.cursor()
-    time.sleep(1.5)
+    time.sleep(2.5)
+    # Only messages due in the same pass share a snapshot (a time_boot_ms): a few of them.
     pairs = _pairs(st, c, "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
-    assert len(pairs) >= 5, len(pairs)
+    assert len(pairs) >= 3, len(pairs)
     for g, loc in pairs:
         n, e, d = gh.geodetic_to_ned(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
         # degE7 quantisation is 1.1 cm north, 0.75 cm east; mm in altitude.
@@ -112,9 +113,9 @@ def _check_global_vs_local(st: Station, gh: GeoOrigin, home) -> None:
 
 def _check_attitude_vs_quaternion(st: Station) -> None:
     c = st.cursor()
-    time.sleep(1.0)
+    time.sleep(2.5)
     pairs = _pairs(st, c, "ATTITUDE_QUATERNION", "ATTITUDE")
-    assert len(pairs) >= 5, len(pairs)
+    assert len(pairs) >= 3, len(pairs)
     for q, a in pairs:
         assert abs(math.hypot(q.q1, q.q2, q.q3, q.q4) - 1.0) < 1e-5
         r, p, y = quat_to_euler((q.q1, q.q2, q.q3, q.q4))
@@ -176,6 +177,7 @@ def _offboard_two_points_then_stale(st: Station, home) -> None:
     assert time.monotonic() - t_lost > 3.0
     st.wait_text("landing", c, 5)
     st.wait("HEARTBEAT", lambda m: not m.base_mode & ARMED_FLAG, 60, c)
+    st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == ON_GROUND, 3, c)
     assert _landed_states(st, c)[-2:] == [LANDING, ON_GROUND]
 
 
@@ -288,11 +290,6 @@ def test_mission_takeoff_waypoints_land_with_item_reached(mission_flight) -> Non
     assert math.hypot(end.x - home.x - n, end.y - home.y - e) < 0.5, "landed elsewhere"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="autopilot bug: no MISSION_ITEM_REACHED for the NAV_LAND item (PX4 sends it at "
-    "touchdown)",
-)
 def test_mission_land_item_reported_reached(mission_flight) -> None:
     _, log = mission_flight
     reached = [m.seq for m in log if m.get_type() == "MISSION_ITEM_REACHED"]
