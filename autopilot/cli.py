@@ -21,14 +21,19 @@ def _parser() -> argparse.ArgumentParser:
         description="quadsil autopilot: estimation + the paper's finite-time controller, "
         "flying a HIL plant, speaking MAVLink like PX4, publishing telemetry on zenoh.",
     )
-    p.add_argument("--plant", default=wire.DEFAULT_PLANT_CONNECT, help="plant link (HIL)")
-    p.add_argument("--gcs", default=wire.DEFAULT_GCS, help="ground-station link")
-    p.add_argument("--api", default=wire.DEFAULT_API, help="API link (MAVSDK); 'none' to disable")
     p.add_argument(
-        "--gcs-bind", default="127.0.0.1:18570", help="local GCS port other clients can talk to"
+        "--instance",
+        type=int,
+        default=0,
+        help="PX4 SITL's instance offsets: plant 4560+i, API 14540+i (bind 14580+i), GCS bind "
+        "18570+i, sysid i+1, zenoh listen 7447+i; GCS traffic still to 14550 (default 0)",
     )
-    p.add_argument("--api-bind", default="127.0.0.1:14580", help="local API port")
-    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1..254)")
+    p.add_argument("--plant", help="plant link (HIL), default udpout:127.0.0.1:4560+i")
+    p.add_argument("--gcs", default=wire.DEFAULT_GCS, help="ground-station link (%(default)s)")
+    p.add_argument("--api", help="API link (MAVSDK), default udpout:127.0.0.1:14540+i; 'none'")
+    p.add_argument("--gcs-bind", help="local GCS port other clients can talk to (18570+i)")
+    p.add_argument("--api-bind", help="local API port (14580+i)")
+    p.add_argument("--sysid", type=int, help="MAVLink system id 1..254 (i+1)")
     p.add_argument("--params", type=Path, help="parameter TOML (loop, flight, estimator...)")
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
     p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
@@ -47,8 +52,30 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse, then fill what was not given from the instance number (PX4 SITL's offsets)."""
     args = _parser().parse_args(argv)
+    i = args.instance
+    if not 0 <= i <= 253:
+        raise SystemExit("autopilot: --instance must be in 0..253")
+    if args.plant is None:
+        args.plant = f"udpout:127.0.0.1:{wire.PLANT_PORT + i}"
+    if args.api is None:
+        args.api = f"udpout:127.0.0.1:{wire.API_PORT + i}"
+    if args.gcs_bind is None:
+        args.gcs_bind = f"127.0.0.1:{18570 + i}"
+    if args.api_bind is None:
+        args.api_bind = f"127.0.0.1:{14580 + i}"
+    if args.sysid is None:
+        args.sysid = i + 1
+    if args.zenoh_listen is None and args.zenoh_config is None and i:
+        host, port = wire.ZENOH_ENDPOINT.rsplit(":", 1)
+        args.zenoh_listen = [f"{host}:{int(port) + i}"]
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     if not 1 <= args.sysid <= 254:
         print("autopilot: --sysid must be in 1..254", file=sys.stderr)
         return 2

@@ -720,6 +720,11 @@ def trajectory_request(p: list[float]) -> tuple[str, dict[str, float]]:
         kw[key] = float(value)
     if name == "figure8" and "a_m" in kw:
         kw["b_m"] = kw["a_m"]
+    # The command's origin (params 5-7) is the shape's centre: no built-in offset.
+    if name in ("circle", "helix", "figure8"):
+        kw["center_m"] = (0.0, 0.0, 0.0)
+    elif name == "hover":
+        kw["position_m"] = (0.0, 0.0, 0.0)
     if kw.get("duration_s", 0.0) > 3600.0:
         raise ValueError("duration_s above one hour")
     return name, kw

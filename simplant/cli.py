@@ -29,9 +29,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--link",
-        default=wire.DEFAULT_PLANT_LISTEN,
+        default=None,
         metavar="URL",
-        help="pymavlink connection string (default %(default)s; the plant waits for the peer)",
+        help=f"pymavlink connection string (default {wire.DEFAULT_PLANT_LISTEN}, port 4560 + "
+        "--instance; the plant waits for the peer)",
+    )
+    p.add_argument(
+        "--instance", type=int, default=0, metavar="I", help="PX4 SITL instance: port 4560+I"
     )
     p.add_argument("--realtime", action="store_true", help="step on the wall clock")
     p.add_argument(
@@ -73,6 +77,10 @@ def _fail(msg: str, code: int = 2) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.link is None:
+        if not 0 <= args.instance <= 253:
+            return _fail("--instance must be in 0..253", 2)
+        args.link = f"udpin:127.0.0.1:{wire.PLANT_PORT + args.instance}"
     for name in ("rate", "physics_rate", "duration", "lockstep_timeout"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v >= 0.0):

@@ -78,6 +78,7 @@ class FlightLogic:
     mission_progress: Callable[[float], None] | None = None  # called with the trajectory time
     _mission_land: bool = False
     on_landed: Callable[[], None] | None = None  # called once at touchdown (landing detected)
+    _traj_done: bool = False
 
     @property
     def reference(self) -> Reference:
@@ -155,6 +156,7 @@ class FlightLogic:
 
     def hold(self) -> tuple[bool, str]:
         self.mode = "AUTO.LOITER"
+        self._traj_done = False
         self._traj, self._offboard = None, None
         if self.armed and self.landed_state != LANDED_ON_GROUND:
             self._brake()
@@ -168,7 +170,7 @@ class FlightLogic:
         ):
             return False, "Reposition denied: non-finite target"
         self.mode = "AUTO.LOITER"
-        self._traj, self._offboard = None, None
+        self._traj, self._offboard, self._traj_done = None, None, False
         self._start_segment(self._ref, target_m, self._ref.yaw_rad if yaw_rad is None else yaw_rad)
         return True, ""
 
@@ -197,12 +199,15 @@ class FlightLogic:
                 o = origin_enu or (math.nan, math.nan, math.nan)
                 here = self._ref.position_m
                 shift = tuple(o[i] if math.isfinite(o[i]) else here[i] - r0[i] for i in range(3))
-                traj = BlendedStart(Shifted(traj, shift), self._ref)  # type: ignore[arg-type]
+                shifted = Shifted(traj, shift)  # type: ignore[arg-type]
+                gap = math.dist(shifted.sample(0.0).position_m, here)
+                traj = BlendedStart(shifted, self._ref, self._blend_time(gap))
         except (KeyError, ValueError, TypeError) as e:
             return False, f"Trajectory denied: {e}"
         # Absolute: its own time too (t = 0 at the plant's t = 0), as the paper's reference.
         t0 = 0.0 if absolute else self._t
         self._traj, self._traj_t0, self._traj_name = traj, t0, name
+        self._traj_done = False
         self._segment, self._offboard = None, None
         self.mode = "AUTO.TRAJECTORY"
         if self.landed_state == LANDED_ON_GROUND:
@@ -211,9 +216,10 @@ class FlightLogic:
         return True, ""
 
     def trajectory_progress(self) -> float | None:
-        """Fraction of the active trajectory flown, or None if none is active."""
+        """Fraction of the active trajectory flown; 1.0 in the hold that follows its end (so
+        a client sees it finish); None otherwise."""
         if self._traj is None:
-            return None
+            return 1.0 if self._traj_done and self.mode == "AUTO.LOITER" else None
         d = self._traj.duration_s
         return 1.0 if d <= 0 or not math.isfinite(d) else min(1.0, (self._t - self._traj_t0) / d)
 
@@ -330,6 +336,7 @@ class FlightLogic:
                 self._emit(6, f"Trajectory {self._traj_name} complete")
                 mission_land = self._traj_name == "mission" and self._mission_land
                 self._traj = None
+                self._traj_done = True
                 self._ref = ref
                 if mission_land:
                     self.land()
@@ -380,6 +387,14 @@ class FlightLogic:
             r.position_m[i] + r.velocity_mps[i] * abs(r.velocity_mps[i]) / (2 * a) for i in range(3)
         )
         self._start_segment(r, stop, r.yaw_rad)  # type: ignore[arg-type]
+
+    def _blend_time(self, gap_m: float) -> float:
+        """Blend duration that keeps closing a gap_m jump within the speed and acceleration
+        limits (a rest-to-rest quintic peaks at 1.875 d/T and 5.77 d/T^2), at least 2 s."""
+        lim = self.limits
+        a = min(lim.accel_xy_mps2, lim.accel_up_mps2)
+        v = min(lim.speed_xy_mps, lim.speed_up_mps, lim.speed_down_mps)
+        return max(2.0, 1.875 * gap_m / v, math.sqrt(5.7735 * gap_m / a))
 
     def _start_segment(
         self, start: Reference, target: tuple[float, float, float], yaw: float

@@ -23,7 +23,7 @@ def test_trajectory_ids_in_the_doc_are_the_autopilots() -> None:
 
 
 def test_bind_ports_in_the_doc_are_the_cli_defaults() -> None:
-    args = cli._parser().parse_args([])
+    args = cli.parse_args([])
     assert f"| GCS (`--gcs`, `--gcs-bind`) | {args.gcs_bind} " in DOC
     assert f"| API (`--api`, `--api-bind`) | {args.api_bind} " in DOC
 
@@ -32,8 +32,12 @@ def test_bind_ports_in_the_doc_are_the_cli_defaults() -> None:
     ("p", "name", "kw"),
     [
         ([0, math.nan, math.nan, math.nan], "paper", {}),
-        ([1, 2.0, 0.5, 30.0], "circle", {"radius_m": 2.0, "omega_radps": 0.5, "duration_s": 30.0}),
-        ([3, 1.5, math.nan, math.nan], "figure8", {"a_m": 1.5, "b_m": 1.5}),
+        (
+            [1, 2.0, 0.5, 30.0],
+            "circle",
+            {"radius_m": 2.0, "omega_radps": 0.5, "duration_s": 30.0, "center_m": (0, 0, 0)},
+        ),
+        ([3, 1.5, math.nan, math.nan], "figure8", {"a_m": 1.5, "b_m": 1.5, "center_m": (0, 0, 0)}),
     ],
 )
 def test_trajectory_request_decodes_the_params(p, name, kw) -> None:
