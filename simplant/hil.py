@@ -415,6 +415,7 @@ class HilCounters:
     peer_changes: int = 0  # the peer's address changed (autopilot restarted)
     round_trip: LatencyStats = field(default_factory=LatencyStats)  # HIL_SENSOR -> controls
     step_lag: LatencyStats = field(default_factory=LatencyStats)  # real time: send - deadline
+    stepping_wall_s: float = 0.0  # wall time from the first step sent to the last one taken
 
     def summary(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -433,6 +434,7 @@ class HilCounters:
                 "peer_changes",
             )
         }
+        d["stepping_wall_s"] = round(self.stepping_wall_s, 6)
         d["round_trip_us"] = self.round_trip.summary()
         if self.step_lag.count:
             d["step_lag_us"] = self.step_lag.summary()
@@ -692,12 +694,14 @@ class HilServer:
         self.open()
         if self.transport.listen and self.transport.peer is None and not self._wait_for_peer():
             return self.counters
+        t0 = time.monotonic()  # the peer is here: what follows is the stepping itself
         try:
             if self.config.realtime:
                 self._run_realtime()
             else:
                 self._run_lockstep()
         finally:
+            self.counters.stepping_wall_s = time.monotonic() - t0
             if self._log is not None:
                 self._log.flush()
         return self.counters
@@ -864,6 +868,7 @@ class HilServer:
         latest: Actuators | None = None
         latest_at = -math.inf
         _tighten_timer_slack()
+        spin = _spin_window_s()
         packets = self._encode(self.k)
         t0 = clock()
         while not self._stop and (limit is None or self.k < limit):
@@ -883,7 +888,9 @@ class HilServer:
                 remaining = next_deadline - clock()
                 if remaining <= 0.0:
                     break
-                if not self._wait(remaining):
+                # Sleep until `spin` before the deadline, then poll without sleeping (0 s
+                # timeouts), so the send is not late by a wake-up (see _spin_window_s).
+                if not self._wait(remaining - spin if remaining > spin else 0.0):
                     continue
                 for _ in range(DRAIN_MAX):  # bounded: a flood cannot hold up the deadline
                     data = tr.recv()
@@ -919,6 +926,21 @@ class HilServer:
                 self.last_actuators = latest
                 self._advance(u, armed)
                 packets = self._encode(self.k)
+
+
+REALTIME_SPIN_S = 200e-6  # real time under SCHED_FIFO/RR: poll this long before a deadline
+
+
+def _spin_window_s() -> float:
+    """How long before each real-time deadline the loop polls instead of sleeping. Only under
+    a real-time policy (SCHED_FIFO/RR, e.g. `chrt -f 50 simplant ...`): there it cuts the
+    wake-up lateness from ~40 us (p50) to ~1 us for ~10 % of a core at 500 Hz; under
+    SCHED_OTHER it costs as much and buys nothing (docs/timing.md, measured)."""
+    try:
+        policy = os.sched_getscheduler(0)
+    except (AttributeError, OSError):
+        return 0.0
+    return REALTIME_SPIN_S if policy in (os.SCHED_FIFO, os.SCHED_RR) else 0.0
 
 
 def _tighten_timer_slack() -> None:

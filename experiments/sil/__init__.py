@@ -9,6 +9,7 @@ applied inputs at every step) with the wall time it took. This is the counterpar
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -41,9 +42,18 @@ class SilRun:
     def position(self) -> np.ndarray:
         return np.column_stack([self.log["x_m"], self.log["y_m"], self.log["z_m"]])
 
+    def plant_stats(self) -> dict:
+        """The plant's exit line `simplant: stats {json}`."""
+        for line in self.plant_output.splitlines():
+            if line.startswith("simplant: stats "):
+                return json.loads(line[len("simplant: stats ") :])
+        return {}
+
     def speed_factor(self) -> float:
-        """Simulated seconds per wall second."""
-        return float(self.t[-1]) / self.wall_s if self.wall_s > 0 else math.inf
+        """Simulated seconds per wall second of stepping (start-up of the processes not
+        counted: the plant measures from the first step to the last)."""
+        wall = self.plant_stats().get("stepping_wall_s") or self.wall_s
+        return float(self.t[-1]) / wall if wall > 0 else math.inf
 
 
 def _free_port(kind: int) -> int:
