@@ -25,6 +25,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    stop = threading.Event()  # handlers first: a stop during start-up is still a clean one
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _s, _f: stop.set())
     import zenoh
 
     try:
@@ -39,9 +42,6 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # zenoh raises ZError with a readable message
         print(f"zenoh_router: cannot start: {e}", file=sys.stderr)
         return 1
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda _s, _f: stop.set())
     endpoints = json.loads(conf.get_json("listen/endpoints"))
     print(f"zenoh_router: {session.zid()} listening on {endpoints}", flush=True)
     while not stop.wait(1.0):
