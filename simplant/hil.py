@@ -868,7 +868,6 @@ class HilServer:
         latest: Actuators | None = None
         latest_at = -math.inf
         _tighten_timer_slack()
-        spin = _spin_window_s()
         packets = self._encode(self.k)
         t0 = clock()
         while not self._stop and (limit is None or self.k < limit):
@@ -888,9 +887,7 @@ class HilServer:
                 remaining = next_deadline - clock()
                 if remaining <= 0.0:
                     break
-                # Sleep until `spin` before the deadline, then poll without sleeping (0 s
-                # timeouts), so the send is not late by a wake-up (see _spin_window_s).
-                if not self._wait(remaining - spin if remaining > spin else 0.0):
+                if not self._wait(remaining):
                     continue
                 for _ in range(DRAIN_MAX):  # bounded: a flood cannot hold up the deadline
                     data = tr.recv()
@@ -926,21 +923,6 @@ class HilServer:
                 self.last_actuators = latest
                 self._advance(u, armed)
                 packets = self._encode(self.k)
-
-
-REALTIME_SPIN_S = 200e-6  # real time under SCHED_FIFO/RR: poll this long before a deadline
-
-
-def _spin_window_s() -> float:
-    """How long before each real-time deadline the loop polls instead of sleeping. Only under
-    a real-time policy (SCHED_FIFO/RR, e.g. `chrt -f 50 simplant ...`): there it cuts the
-    wake-up lateness from ~40 us (p50) to ~1 us for ~10 % of a core at 500 Hz; under
-    SCHED_OTHER it costs as much and buys nothing (docs/timing.md, measured)."""
-    try:
-        policy = os.sched_getscheduler(0)
-    except (AttributeError, OSError):
-        return 0.0
-    return REALTIME_SPIN_S if policy in (os.SCHED_FIFO, os.SCHED_RR) else 0.0
 
 
 def _tighten_timer_slack() -> None:
