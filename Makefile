@@ -31,6 +31,9 @@ paper: $(STAMP)
 
 bench: $(STAMP)
 	MAVLINK20=1 $(PY) -m bench.run
+	MAVLINK20=1 $(PY) -m bench.bench_realtime --rate 500 --duration 60
+	MAVLINK20=1 $(PY) -m bench.bench_realtime --rate 1000 --duration 60 --json results/bench/bench_1000hz.json
+	MAVLINK20=1 $(PY) -m bench.bench_realtime --lockstep --rate 500 --duration 20 --json results/bench/bench_lockstep.json
 
 clean:
 	rm -rf $(VENV) results runs .pytest_cache .ruff_cache

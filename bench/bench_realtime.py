@@ -1,7 +1,7 @@
 """Latency and jitter of the real processes (issue 7): simplant + autopilot in real time.
 
     .venv/bin/python -m bench.bench_realtime [--rate 500] [--duration 60] [--lockstep]
-        [--plant-cpu 0] [--autopilot-cpu 1] [--priority 50] [--no-zenoh]
+        [--plant-cpu 0] [--autopilot-cpu 1] [--priority 50] [--no-rt] [--no-zenoh]
         [--json results/bench/bench.json]
 
 Flies two phases, each a fresh pair of processes for half the duration: a hover (scenario
@@ -26,6 +26,7 @@ import json
 import math
 import os
 import resource
+import select
 import signal
 import socket
 import subprocess
@@ -36,7 +37,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.timing import N_BINS, bin_index, percentiles_from_counts
+from autopilot.timing import N_BINS, TimingStat, bin_index, percentiles_from_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 SIL = ROOT / "experiments" / "sil"
@@ -185,6 +186,31 @@ def policy_of(pid: int) -> dict[str, object]:
         return {"error": str(e)}
     name = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO"}.get(pol, str(pol))
     return {"policy": name, "priority": prio, "cpus": cpus}
+
+
+def rt_permitted() -> bool:
+    """SCHED_FIFO allowed to us: root (CAP_SYS_NICE) or an RLIMIT_RTPRIO above 0."""
+    if os.geteuid() == 0:
+        return True
+    try:
+        return resource.getrlimit(resource.RLIMIT_RTPRIO)[0] > 0
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
+def recommended_sched(priority: int = 50) -> dict[str, int | None]:
+    """docs/timing.md's recommendation: one CPU per loop (on >= 2 CPUs), SCHED_FIFO where
+    permitted (the priority clamped to the rtprio limit for non-root users)."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    out: dict[str, int | None] = {"plant_cpu": None, "autopilot_cpu": None, "priority": None}
+    if len(cpus) >= 2:
+        out["plant_cpu"], out["autopilot_cpu"] = cpus[0], cpus[1]
+    if rt_permitted():
+        limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0] if os.geteuid() else 99
+        if limit == resource.RLIM_INFINITY:
+            limit = 99
+        out["priority"] = max(2, min(priority, int(limit)))
+    return out
 
 
 def free_port(kind: int) -> int:
@@ -397,10 +423,17 @@ def build_report(cfg: BenchConfig, phases: list[PhaseResult], load_before, comma
     rep["scheduling"] = phases[0].sched
     if cfg.lockstep:
         sim = sum(p.sim_s for p in phases)
-        wall = sum(p.stepping_wall_s for p in phases)
+        # The plant's own stepping time when it reports it (first step sent to the last taken),
+        # else from the autopilot's start line to the plant's exit (a little longer).
+        own = [p.plant.get("stepping_wall_s") or 0.0 for p in phases]
+        wall = sum(own) if all(w > 0.0 for w in own) else sum(p.stepping_wall_s for p in phases)
         rep["sim_s"] = round(sim, 3)
         rep["speed_factor"] = round(sim / wall, 2) if wall > 0 else None
-        rep["speed_factor_note"] = "simulated s per wall s, autopilot start to plant stop"
+        rep["speed_factor_note"] = (
+            "simulated s per wall s of the plant's stepping"
+            if all(w > 0.0 for w in own)
+            else "simulated s per wall s, autopilot start line to plant exit"
+        )
     else:
         rep["targets"] = targets(rep)
     rep["phases"] = {
@@ -421,9 +454,15 @@ def build_report(cfg: BenchConfig, phases: list[PhaseResult], load_before, comma
 
 
 def targets(rep: dict) -> dict[str, bool]:
-    out = {f"{f}.{k} <= {b:g}": bool(rep[f].get(k, math.inf) <= b) for f, k, b in TARGETS_US}
+    # 500 Hz: all of them; faster rates: "the same p99 figures" and < 0.1 % misses.
+    slow = rep["rate_hz"] <= 500.0
+    out = {
+        f"{f}.{k} <= {b:g}": bool(rep[f].get(k, math.inf) <= b)
+        for f, k, b in TARGETS_US
+        if slow or k == "p99"
+    }
     frac = rep["deadline_miss_fraction"] or 0.0
-    if rep["rate_hz"] <= 500.0:
+    if slow:
         out["deadline_misses == 0"] = rep["deadline_misses"] == 0
     else:
         out["deadline_misses < 0.1 %"] = frac < 1e-3
@@ -486,6 +525,7 @@ def plot_histograms(phases: list[PhaseResult], rep: dict, path: Path) -> None:
             if s.get(k) is not None and s.get("n"):
                 ax.axvline(max(s[k], 0.5), color="k", ls=style, lw=0.8, label=f"{k} {s[k]:.0f} us")
         ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(left=0.0)
         ax.set_yscale("log")
         ax.set_title(f)
         ax.set_xlabel("us")
@@ -516,6 +556,103 @@ def run_bench(cfg: BenchConfig, json_path: Path, command: str) -> dict:
     return rep
 
 
+# --------------------------------------------------------------------------------------------
+# the wake-up strategy of a real-time loop (which one the plant should use)
+# --------------------------------------------------------------------------------------------
+WAKEUP_STRATEGIES = ("select", "spin", "timerfd")
+
+
+def _timerfd():
+    """A CLOCK_MONOTONIC timerfd via libc (os.timerfd_create arrived in Python 3.13)."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    fd = libc.timerfd_create(1, os.O_NONBLOCK)  # CLOCK_MONOTONIC
+    if fd < 0:
+        raise OSError(ctypes.get_errno(), "timerfd_create")
+
+    class Timespec(ctypes.Structure):
+        _fields_ = (("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long))
+
+    class Itimerspec(ctypes.Structure):
+        _fields_ = (("it_interval", Timespec), ("it_value", Timespec))
+
+    def arm(deadline_s: float) -> None:
+        sec = int(deadline_s)
+        spec = Itimerspec(Timespec(0, 0), Timespec(sec, int((deadline_s - sec) * 1e9)))
+        if libc.timerfd_settime(fd, 1, ctypes.byref(spec), None) != 0:  # TFD_TIMER_ABSTIME
+            raise OSError(ctypes.get_errno(), "timerfd_settime")
+
+    return fd, arm
+
+
+def wakeup_lateness(
+    strategy: str, rate_hz: float, seconds: float, spin_s: float = 200e-6
+) -> dict[str, float]:
+    """Wake at absolute deadlines t0 + k / rate for `seconds`, as the plant's real-time loop
+    does; lateness (wake-up minus deadline, us) and the CPU the waiting cost (% of a core).
+
+    select: one select() with the remaining time as timeout (what simplant does);
+    spin: select() until `spin_s` before the deadline, then a busy loop on the clock;
+    timerfd: an absolute CLOCK_MONOTONIC timerfd, select() on it."""
+    from simplant.hil import _tighten_timer_slack
+
+    _tighten_timer_slack()
+    clock = time.monotonic  # CLOCK_MONOTONIC, as timerfd's
+    dt = 1.0 / rate_hz
+    stat = TimingStat()
+    fd, arm = _timerfd() if strategy == "timerfd" else (None, None)
+    cpu0 = time.thread_time()
+    t0 = clock() + 0.01
+    n = int(seconds * rate_hz)
+    try:
+        for k in range(1, n + 1):
+            deadline = t0 + k * dt
+            if strategy == "select":
+                while (rem := deadline - clock()) > 0.0:
+                    select.select([], [], [], rem)
+            elif strategy == "spin":
+                rem = deadline - spin_s - clock()
+                if rem > 0.0:
+                    select.select([], [], [], rem)
+                while clock() < deadline:
+                    pass
+            elif strategy == "timerfd":
+                arm(deadline)
+                while clock() < deadline:
+                    select.select([fd], [], [], dt)
+                    with contextlib.suppress(BlockingIOError):
+                        os.read(fd, 8)
+            else:
+                raise ValueError(f"unknown strategy {strategy!r} (known: {WAKEUP_STRATEGIES})")
+            stat.add((clock() - deadline) * 1e6)
+    finally:
+        if fd is not None:
+            os.close(fd)
+    out = {k: round(v, 1) for k, v in stat.run_summary().items() if k != "n"}
+    out["n"] = stat.count
+    out["cpu_percent"] = round(100.0 * (time.thread_time() - cpu0) / (n * dt), 1)
+    return out
+
+
+def compare_wakeups(rate_hz: float, seconds: float, rounds: int, priority: int | None) -> dict:
+    """Each strategy `rounds` times, interleaved so the machine's load hits them alike."""
+    if priority is not None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    res: dict[str, list[dict]] = {s: [] for s in WAKEUP_STRATEGIES}
+    for _ in range(rounds):
+        for s in WAKEUP_STRATEGIES:
+            res[s].append(wakeup_lateness(s, rate_hz, seconds))
+    return {
+        "rate_hz": rate_hz,
+        "seconds_each": seconds,
+        "rounds": rounds,
+        "policy": f"SCHED_FIFO {priority}" if priority is not None else "SCHED_OTHER",
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "results": res,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--rate", type=float, default=500.0, help="HIL and control rate, Hz")
@@ -525,21 +662,39 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plant-cpu", type=int, help="pin simplant to this CPU")
     ap.add_argument("--autopilot-cpu", type=int, help="pin the autopilot loop to this CPU")
     ap.add_argument("--priority", type=int, help="SCHED_FIFO priority of both loops (1..99)")
+    ap.add_argument(
+        "--no-rt",
+        action="store_true",
+        help="no pinning, normal priority (default: the plant on the first allowed CPU, the "
+        "autopilot on the second, both SCHED_FIFO 50 where permitted)",
+    )
     ap.add_argument("--phases", default="hover,trajectory", help="comma-separated")
     ap.add_argument("--json", type=Path, default=ROOT / "results" / "bench" / "bench.json")
+    ap.add_argument(
+        "--wakeup",
+        action="store_true",
+        help="instead: compare the real-time wake-up strategies (select, spin, timerfd)",
+    )
+    ap.add_argument("--rounds", type=int, default=3, help="--wakeup: rounds per strategy")
     a = ap.parse_args(argv)
+    if a.wakeup:
+        each = a.duration / (a.rounds * len(WAKEUP_STRATEGIES))
+        rep = compare_wakeups(a.rate, each, a.rounds, a.priority)
+        print(json.dumps(rep, indent=1))
+        return 0
     phases = tuple(x for x in a.phases.split(",") if x)
     unknown = [x for x in phases if x not in PHASES]
     if unknown or not phases:
         ap.error(f"--phases: unknown {unknown} (known: {', '.join(PHASES)})")
+    auto = {} if a.no_rt else recommended_sched()
     cfg = BenchConfig(
         rate_hz=a.rate,
         duration_s=a.duration,
         lockstep=a.lockstep,
         zenoh=not a.no_zenoh,
-        plant_cpu=a.plant_cpu,
-        autopilot_cpu=a.autopilot_cpu,
-        priority=a.priority,
+        plant_cpu=a.plant_cpu if a.plant_cpu is not None else auto.get("plant_cpu"),
+        autopilot_cpu=a.autopilot_cpu if a.autopilot_cpu is not None else auto.get("autopilot_cpu"),
+        priority=a.priority if a.priority is not None else auto.get("priority"),
         phases=phases,
     )
     command = " ".join(

@@ -38,7 +38,7 @@ def hil_sensor(time_usec: int):
 
 @pytest.fixture
 def autopilot_rt(monkeypatch):
-    args = cli._parser().parse_args(
+    args = cli.parse_args(
         ["--realtime", "--no-zenoh", "--gcs", "none", "--api", "none", "--rate", f"{RATE_HZ:g}",
          "--plant", f"udpout:127.0.0.1:{free_udp_port()}"]
     )  # fmt: skip

@@ -9,12 +9,10 @@ loops run pinned and at SCHED_FIFO where allowed, as docs/timing.md recommends.
 from __future__ import annotations
 
 import json
-import os
-import resource
 
 import pytest
 
-from bench.bench_realtime import FIGURES, BenchConfig, run_bench
+from bench.bench_realtime import FIGURES, BenchConfig, recommended_sched, run_bench
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -23,28 +21,9 @@ RATE_HZ = 500.0
 STATS = ("n", "mean", "min", "p50", "p90", "p99", "p999", "max")
 
 
-def _rt_allowed() -> bool:
-    if os.geteuid() == 0:
-        return True
-    try:
-        return resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 10
-    except (AttributeError, ValueError, OSError):
-        return False
-
-
-def _sched() -> dict:
-    ncpu = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    cpus = sorted(os.sched_getaffinity(0)) if ncpu >= 2 else [None, None]
-    return {
-        "plant_cpu": cpus[0],
-        "autopilot_cpu": cpus[1],
-        "priority": 50 if _rt_allowed() else None,
-    }
-
-
 def test_realtime_500hz_no_iteration_late_and_report_complete(tmp_path):
     duration = 3.0  # over two phases (hover, trajectory), each a fresh pair of processes
-    cfg = BenchConfig(rate_hz=RATE_HZ, duration_s=duration, **_sched())
+    cfg = BenchConfig(rate_hz=RATE_HZ, duration_s=duration, **recommended_sched())
     path = tmp_path / "bench.json"
     rep = run_bench(cfg, path, "test")
     on_disk = json.loads(path.read_text())
