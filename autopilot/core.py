@@ -123,6 +123,9 @@ class Autopilot:
     _mission_run: Any = None  # the MissionTrajectory being flown
     _mission_t: float = 0.0
     last_gcs_heartbeat_wall: float | None = None
+    failsafe: str | None = None  # the active failsafe, for zenoh `status` (None: none)
+    _gcs_lost_wall: float | None = None
+    _fence_breached: bool = False
     _health: Any = None
     _reference: Any = None
     _last_gps: Any = None
@@ -194,6 +197,7 @@ class Autopilot:
         if self.mission is not None:
             self.mission.tick(now_wall)
         self._check_offboard(now_wall)
+        self._check_gcs_link(now_wall)
         self._flush_events()
         timeout = self.params.loop.sensor_timeout_s
         if (
@@ -277,6 +281,7 @@ class Autopilot:
         health = self._health = self.estimator.health()
         if not health.valid and self.flight.armed:
             self.flight.failsafe_land(f"estimator: {health.reason}")
+        self._check_fence(state)
         if self.home is None and health.valid and not self.flight.armed:
             self._set_home()  # PX4: home is the first valid global position, reset at arming
         self._maybe_autostart(health.valid)
@@ -323,7 +328,7 @@ class Autopilot:
                 tm.publish("observer", t, schema.observer_payload(co, self.controller_name))
         if self.timing is not None and tm.should_publish("timing", t):
             tm.publish("timing", t, self.timing.payload())
-        failsafe = None if health.valid else health.reason
+        failsafe = self.failsafe or (None if health.valid else f"estimator: {health.reason}")
         tm.publish(
             "status",
             t,
@@ -439,6 +444,83 @@ class Autopilot:
     def offboard_alive(self, now_wall: float | None = None) -> bool:
         now = time.monotonic() if now_wall is None else now_wall
         return self._last_setpoint_wall is not None and now - self._last_setpoint_wall < 0.5
+
+    def _check_gcs_link(self, now_wall: float) -> None:
+        """PX4's data-link loss failsafe: no GCS heartbeat for COM_DL_LOSS_T (wall clock)
+        while flying: hold, then after COM_FAIL_ACT_T the NAV_DLL_ACT action."""
+        fs, fl = self.params.failsafe, self.flight
+        last = self.last_gcs_heartbeat_wall
+        if last is None or fs.gcs_loss_action == 0:
+            return  # never heard a ground station, or the failsafe is disabled
+        flying = fl.armed and fl.landed_state != LANDED_ON_GROUND
+        lost = now_wall - last > fs.gcs_loss_timeout_s
+        if not lost:
+            if self._gcs_lost_wall is not None:
+                self._gcs_lost_wall = None
+                self.failsafe = None
+                fl.events.append(Event(5, "GCS link regained"))
+            return
+        if self._gcs_lost_wall is None:
+            self._gcs_lost_wall = now_wall
+            if flying:
+                self.failsafe = "gcs link lost"
+                fl.hold()
+                fl.events.append(Event(2, "Failsafe: GCS link lost: holding"))
+            return
+        if (
+            flying
+            and self.failsafe == "gcs link lost"
+            and (now_wall - self._gcs_lost_wall > fs.action_delay_s)
+        ):
+            self.failsafe = "gcs link lost: acting"
+            if fs.gcs_loss_action == 2:
+                home = self.home.position_m[:2] if self.home is not None else (0.0, 0.0)
+                fl.return_to_launch(home)
+                fl.events.append(Event(2, "Failsafe: GCS link lost: returning"))
+            elif fs.gcs_loss_action == 3:
+                fl.land()
+                fl.events.append(Event(2, "Failsafe: GCS link lost: landing"))
+
+    def _check_fence(self, state: VehicleState) -> None:
+        """Geofence (a cylinder about home and a ceiling, GF_MAX_HOR_DIST/GF_MAX_VER_DIST):
+        on a breach, GF_ACTION; hold means stop and fly back just inside."""
+        gf, fl = self.params.geofence, self.flight
+        if gf.action == 0 or not fl.armed or fl.landed_state == LANDED_ON_GROUND:
+            self._fence_breached = False
+            return
+        inside = self._inside_fence(state.position_m)
+        if inside:
+            if self._fence_breached:
+                self._fence_breached = False
+                self.failsafe = None
+            return
+        if self._fence_breached:
+            return
+        self._fence_breached = True
+        self.failsafe = "geofence breach"
+        fl.events.append(Event(2, "Geofence breached"))
+        if gf.action == 1:
+            return  # warn only
+        if gf.action == 5:
+            fl.land()
+        elif gf.action == 3:
+            home = self.home.position_m[:2] if self.home is not None else (0.0, 0.0)
+            fl.return_to_launch(home)
+        else:  # 2: hold, and return inside
+            fl.goto(self._fence_clamp(state.position_m), None)
+
+    def _fence_clamp(self, p: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The point 1 m inside the fence nearest to p."""
+        gf = self.params.geofence
+        home = self.home.position_m if self.home is not None else (0.0, 0.0, 0.0)
+        dx, dy, z = p[0] - home[0], p[1] - home[1], p[2]
+        r = math.hypot(dx, dy)
+        if gf.max_hor_dist_m > 0 and r > gf.max_hor_dist_m - 1.0:
+            k = max(0.0, gf.max_hor_dist_m - 1.0) / r
+            dx, dy = dx * k, dy * k
+        if gf.max_ver_dist_m > 0:
+            z = min(z, home[2] + max(0.5, gf.max_ver_dist_m - 1.0))
+        return (home[0] + dx, home[1] + dy, z)
 
     def _check_offboard(self, now_wall: float) -> None:
         fs = self.params.failsafe

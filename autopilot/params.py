@@ -78,7 +78,7 @@ class FailsafeParams:
         metadata=spec(min=1, max=300, unit="s", doc="COM_DL_LOSS_T: no GCS heartbeat this long"),
     )
     gcs_loss_action: int = field(
-        default=3,
+        default=0,  # PX4's default too: a SIL driven by short-lived CLI commands has no GCS
         metadata=spec(
             choices=(0, 1, 2, 3), doc="NAV_DLL_ACT: 0 disabled, 1 hold, 2 return, 3 land"
         ),

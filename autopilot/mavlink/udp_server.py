@@ -59,8 +59,16 @@ class UdpServerLink:
     ) -> None:
         kind, addr = parse_udp_url(url)
         self.url, self.name = url, name
+        # Resolve a host name once: a lookup per send would sit in the control loop, and a
+        # client known by name and by address would get everything twice.
+        try:
+            addr = (socket.gethostbyname(addr[0]), addr[1])
+        except OSError as e:
+            raise OSError(f"{name} link: cannot resolve {addr[0]!r}: {e}") from None
         self.remote: Addr | None = addr if kind == "udpout" else None
-        local = addr if kind == "udpin" else (bind or ("127.0.0.1", 0))
+        # Send from loopback to a loopback peer (the default), from any address to others.
+        any_host = "127.0.0.1" if addr[0].startswith("127.") else "0.0.0.0"
+        local = addr if kind == "udpin" else (bind or (any_host, 0))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(local)
