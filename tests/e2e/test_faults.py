@@ -299,15 +299,19 @@ def hover_params(tmp_path: Path, **flight) -> str:
 
 def arm_and_take_off(gcs: Gcs, z: TruthStates, alt_m: float, timeout_s: float = 60.0) -> list:
     """Arm (once the estimator has converged), take off, and return the true position once it
-    has settled at `alt_m` (within 0.1 m, for 1 s of wall time)."""
+    has settled near `alt_m`: within 0.25 m of it (the EKF's altitude error is ~0.1 m) and
+    steady, within 0.05 m, over the last second of wall time (the mean of that second)."""
     wait_for(lambda: gcs.command(MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0, 30, "arming",
              poll=0.2)  # fmt: skip
     ack = gcs.command(MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
     assert ack.result == 0, ack
 
     def settled():
-        recent = z.truth_since(time.monotonic() - 1.0)
-        return len(recent) > 20 and all(abs(p[2] - alt_m) < 0.1 for p in recent) and recent[-1]
+        recent = np.array(z.truth_since(time.monotonic() - 1.0))
+        if len(recent) < 20 or np.abs(recent[:, 2] - alt_m).max() > 0.25:
+            return None
+        spread = recent.max(axis=0) - recent.min(axis=0)
+        return list(recent.mean(axis=0)) if spread.max() < 0.05 else None
 
     return wait_for(settled, timeout_s, f"hover at {alt_m} m", poll=0.2)  # type: ignore[return-value]
 
@@ -348,11 +352,12 @@ def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
     # A lost sensor step is one missing IMU sample of 2 ms; a lost answer keeps the previous
     # controls 2 ms longer (the plant holds the latest controls): at hover both perturb the
     # thrust by far less than the EKF's own noise, so the hold must be as good as without loss:
-    # within the estimator's stated accuracy, 0.1 m horizontal and 0.15 m vertical.
+    # the drift from the settled hover stays within the estimator's stated accuracy, 0.1 m
+    # horizontal and 0.15 m vertical (docs/estimation.md).
     dev = np.array(pts) - np.array(hold)
     horiz = float(np.hypot(dev[:, 0], dev[:, 1]).max())
-    vert = float(np.abs(np.array(pts)[:, 2] - 2.0).max())
-    print(f"\nreal time, 5 % loss: drift {horiz:.3f} m horizontal, {vert:.3f} m off 2 m; {st}")
-    assert horiz < 0.1 + 0.1 and vert < 0.15, (horiz, vert)
+    vert = float(np.abs(dev[:, 2]).max())
+    print(f"\nreal time, 5 % loss: drift {horiz:.3f} m horizontal, {vert:.3f} m vertical; {st}")
+    assert horiz < 0.1 and vert < 0.15, (horiz, vert)
     plant_stats = _stats_line(plant.output, "simplant: stats ")
     assert plant_stats["zero_input_steps"] == 0, "never 0.5 s without controls"
