@@ -469,6 +469,7 @@ class UdpTransport:
         self.sock.setblocking(False)
         self.fd = self.sock.fileno()
         self._last_from: Any = None
+        self._peer_heard = 0.0
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -483,11 +484,20 @@ class UdpTransport:
             return None
         return data
 
-    def accept_peer(self) -> bool:
-        """The last datagram was valid MAVLink: stream to its sender. True if it changed."""
-        if self.listen and self._last_from != self.peer:
+    def accept_peer(self, controls: bool = True, silent_s: float = 0.5) -> bool:
+        """The last datagram was valid MAVLink from `_last_from`. Stream to it if we have no
+        peer yet, if it carried actuator controls (an autopilot answering), or if the current
+        peer has been silent for `silent_s` (it died; this is its restarted successor). A
+        stray HEARTBEAT from another local process cannot take the link. True if changed."""
+        now = time.monotonic()
+        if not self.listen:
+            return False
+        if self._last_from == self.peer:
+            self._peer_heard = now
+            return False
+        if self.peer is None or controls or now - self._peer_heard > silent_s:
             changed = self.peer is not None
-            self.peer = self._last_from
+            self.peer, self._peer_heard = self._last_from, now
             return changed
         return False
 
@@ -522,7 +532,7 @@ class MavutilTransport:
             return None
         return bytes(data) if data else None
 
-    def accept_peer(self) -> bool:
+    def accept_peer(self, controls: bool = True, silent_s: float = 0.5) -> bool:
         return False
 
     def send(self, buf: bytes) -> None:
@@ -758,7 +768,8 @@ class HilServer:
         c.malformed += self.parser.malformed - before
         if not msgs:
             return None
-        if self.transport.accept_peer():
+        has_controls = any(m.get_msgId() == _MSG_ACTUATORS for m in msgs)
+        if self.transport.accept_peer(has_controls, self.config.lockstep_timeout_s):
             c.peer_changes += 1
         found = None
         for m in msgs:

@@ -322,8 +322,19 @@ def test_autopilot_restart_takes_over_the_lockstep(server):
     a.recv_sensor()  # step 10 sent; peer A dies silently here
     a.close()
     b = Peer(srv.local_address)
-    b.hello()
-    s = b.recv_sensor()  # the re-send of step 10 now goes to B
+    # B says hello until the plant answers, as the autopilot does (every 0.5 s): a HEARTBEAT
+    # takes the link over only once the old peer has been silent for the lockstep timeout.
+    b.sock.settimeout(0.05)
+    s = None
+    for _ in range(40):
+        b.hello()
+        try:
+            s = b.recv_sensor()
+            break
+        except TimeoutError:
+            continue
+    assert s is not None, "the restarted peer never got the link"
+    b.sock.settimeout(5.0)
     assert s.time_usec == 10 * 2000
     assert not s.fields_updated & wire.HIL_SENSOR_RESET  # the plant did not restart
     b.answer(s.time_usec)
@@ -372,3 +383,22 @@ def test_realtime_ignores_reordered_controls_and_measures_round_trip(server):
         8.1, rel=1e-6
     )
     p.close()
+
+
+def test_a_stray_heartbeat_does_not_take_the_link(server):
+    """Another local process sending a valid HEARTBEAT to the plant port gets nothing, and
+    the autopilot keeps its link (only controls, or a silent peer, move it)."""
+    srv = server(lockstep_timeout_s=0.5)
+    a = Peer(srv.local_address)
+    a.hello()
+    stranger = Peer(srv.local_address)
+    stranger.sock.settimeout(0.2)
+    for _ in range(20):
+        s = a.recv_sensor()
+        stranger.hello()
+        a.answer(s.time_usec)
+    with pytest.raises(TimeoutError):
+        stranger.recv_sensor()
+    assert srv.counters.peer_changes == 0 and srv.counters.resends == 0
+    a.close()
+    stranger.close()
