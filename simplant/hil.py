@@ -413,6 +413,7 @@ class HilCounters:
     late_steps: int = 0  # real time: sent more than half a period after the deadline
     zero_input_steps: int = 0  # real time: stepped with zero inputs (no or stale controls)
     peer_changes: int = 0  # the peer's address changed (autopilot restarted)
+    foreign_datagrams: int = 0  # valid MAVLink from someone else while the peer is alive
     round_trip: LatencyStats = field(default_factory=LatencyStats)  # HIL_SENSOR -> controls
     step_lag: LatencyStats = field(default_factory=LatencyStats)  # real time: send - deadline
     stepping_wall_s: float = 0.0  # wall time from the first step sent to the last one taken
@@ -432,6 +433,7 @@ class HilCounters:
                 "late_steps",
                 "zero_input_steps",
                 "peer_changes",
+                "foreign_datagrams",
             )
         }
         d["stepping_wall_s"] = round(self.stepping_wall_s, 6)
@@ -484,22 +486,23 @@ class UdpTransport:
             return None
         return data
 
-    def accept_peer(self, controls: bool = True, silent_s: float = 0.5) -> bool:
-        """The last datagram was valid MAVLink from `_last_from`. Stream to it if we have no
-        peer yet, if it carried actuator controls (an autopilot answering), or if the current
-        peer has been silent for `silent_s` (it died; this is its restarted successor). A
-        stray HEARTBEAT from another local process cannot take the link. True if changed."""
+    def accept_peer(self, silent_s: float = 0.5) -> tuple[bool, bool]:
+        """The last datagram was valid MAVLink from `_last_from`: (use it, peer changed).
+
+        It is used if it comes from the peer, or if there is no peer yet, or if the peer has
+        been silent for `silent_s` (it died; this is its restarted successor, which takes the
+        link over). Anything else (a stray HEARTBEAT, a second autopilot, a forged
+        HIL_ACTUATOR_CONTROLS) is ignored: it can neither take the link nor drive the vehicle.
+        """
         now = time.monotonic()
-        if not self.listen:
-            return False
-        if self._last_from == self.peer:
+        if not self.listen or self._last_from == self.peer:
             self._peer_heard = now
-            return False
-        if self.peer is None or controls or now - self._peer_heard > silent_s:
+            return True, False
+        if self.peer is None or now - self._peer_heard > silent_s:
             changed = self.peer is not None
             self.peer, self._peer_heard = self._last_from, now
-            return changed
-        return False
+            return True, changed
+        return False, False
 
     def send(self, buf: bytes) -> None:
         if self.peer is not None:
@@ -532,8 +535,8 @@ class MavutilTransport:
             return None
         return bytes(data) if data else None
 
-    def accept_peer(self, controls: bool = True, silent_s: float = 0.5) -> bool:
-        return False
+    def accept_peer(self, silent_s: float = 0.5) -> tuple[bool, bool]:
+        return True, False
 
     def send(self, buf: bytes) -> None:
         with contextlib.suppress(Exception):
@@ -768,9 +771,12 @@ class HilServer:
         c.malformed += self.parser.malformed - before
         if not msgs:
             return None
-        has_controls = any(m.get_msgId() == _MSG_ACTUATORS for m in msgs)
-        if self.transport.accept_peer(has_controls, self.config.lockstep_timeout_s):
+        use, changed = self.transport.accept_peer(self.config.lockstep_timeout_s)
+        if changed:
             c.peer_changes += 1
+        if not use:
+            c.foreign_datagrams += 1
+            return None
         found = None
         for m in msgs:
             if m.get_msgId() != _MSG_ACTUATORS:

@@ -386,8 +386,8 @@ def test_realtime_ignores_reordered_controls_and_measures_round_trip(server):
 
 
 def test_a_stray_heartbeat_does_not_take_the_link(server):
-    """Another local process sending a valid HEARTBEAT to the plant port gets nothing, and
-    the autopilot keeps its link (only controls, or a silent peer, move it)."""
+    """Another local process sending valid frames to the plant port (a HEARTBEAT, even
+    HIL_ACTUATOR_CONTROLS for the current step) gets nothing and drives nothing."""
     srv = server(lockstep_timeout_s=0.5)
     a = Peer(srv.local_address)
     a.hello()
@@ -396,9 +396,12 @@ def test_a_stray_heartbeat_does_not_take_the_link(server):
     for _ in range(20):
         s = a.recv_sensor()
         stranger.hello()
-        a.answer(s.time_usec)
+        stranger.answer(s.time_usec, 1.0)  # a forged full-thrust answer for this very step
+        a.answer(s.time_usec, 0.0)
     with pytest.raises(TimeoutError):
         stranger.recv_sensor()
-    assert srv.counters.peer_changes == 0 and srv.counters.resends == 0
+    c = srv.counters
+    assert c.peer_changes == 0 and c.resends == 0 and c.foreign_datagrams >= 20
+    assert srv.state.position_m[2] == 0.0  # zero thrust on the ground: the forgery did nothing
     a.close()
     stranger.close()
