@@ -7,15 +7,15 @@ agreeing with the estimate; zenoh `state` at its configured rate.
 
 from __future__ import annotations
 
-import json
 import math
-import threading
 import time
 
 import pytest
 
 from tests.conftest import free_tcp_port, free_udp_port
+from tests.support.params import write_params
 from tests.support.procs import Gcs, Proc, running, wait_for
+from tests.support.zenoh_states import StateSubscriber
 
 pytestmark = pytest.mark.e2e
 
@@ -26,53 +26,8 @@ MAV_CMD_REQUEST_MESSAGE = 512
 ARMED = 128
 
 
-# The hover scenario's sensors are quieter than the estimator's defaults assume; a user
-# configures the filter for the sensors they fly, and so does this test.
-EKF_FOR_HOVER = """[ekf]
-accel_noise_mps2_rthz = 0.05
-baro_noise_m = 0.05
-gps_pos_noise_min_m = 0.1
-gps_alt_noise_min_m = 0.15
-"""
-
-
 def _params(tmp_path, **flight) -> str:
-    (tmp_path / "ekf.toml").write_text(EKF_FOR_HOVER)
-    lines = ["[estimator]", 'params = "ekf.toml"', "[flight]"]
-    lines += [f"{k} = {v}" for k, v in flight.items()]
-    p = tmp_path / "ap.toml"
-    p.write_text("\n".join(lines) + "\n")
-    return str(p)
-
-
-class ZenohStates:
-    """Collects `quadsil/1/state` samples in a background zenoh session."""
-
-    def __init__(self, port: int) -> None:
-        import zenoh
-
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"peer"')
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        cfg.insert_json5("listen/endpoints", "[]")
-        cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-        self.session = zenoh.open(cfg)
-        self.samples: list[tuple[float, dict]] = []
-        self._lock = threading.Lock()
-        self.sub = self.session.declare_subscriber("quadsil/1/state", self._on)
-
-    def _on(self, sample) -> None:
-        doc = json.loads(sample.payload.to_bytes())
-        with self._lock:
-            self.samples.append((time.monotonic(), doc))
-
-    def snapshot(self) -> list[tuple[float, dict]]:
-        with self._lock:
-            return list(self.samples)
-
-    def close(self) -> None:
-        self.sub.undeclare()
-        self.session.close()
+    return write_params(tmp_path, {"flight": flight})
 
 
 def test_takeoff_hold_land_in_lockstep(tmp_path) -> None:
@@ -104,7 +59,7 @@ def test_takeoff_hold_land_in_lockstep(tmp_path) -> None:
     with running(plant, ap):
         try:
             gcs.wait_heartbeat(30)
-            z = ZenohStates(z_port)
+            z = StateSubscriber(z_port)
             try:
                 _fly(gcs, z, ap, plant)
             finally:
@@ -114,7 +69,7 @@ def test_takeoff_hold_land_in_lockstep(tmp_path) -> None:
         assert ap.alive() and plant.alive(), ap.output + plant.output
 
 
-def _fly(gcs: Gcs, z: ZenohStates, ap: Proc, plant: Proc) -> None:
+def _fly(gcs: Gcs, z: StateSubscriber, ap: Proc, plant: Proc) -> None:
     # Arming waits for the estimator to converge (pre-arm check), as PX4's does.
     def try_arm():
         ack = gcs.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)

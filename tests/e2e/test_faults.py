@@ -38,7 +38,9 @@ import pytest
 
 from quadsil.faultproxy import FaultProxy, Faults, ProxyStats
 from tests.conftest import free_tcp_port, free_udp_port
+from tests.support.params import write_params
 from tests.support.procs import Gcs, Proc, running, wait_for
+from tests.support.zenoh_states import StateSubscriber
 
 pytestmark = pytest.mark.e2e
 
@@ -246,58 +248,15 @@ def test_half_second_outage_is_ridden_out(clean) -> None:
 
 # --- real time -----------------------------------------------------------------------------
 
-EKF_FOR_HOVER = """[ekf]
-accel_noise_mps2_rthz = 0.05
-baro_noise_m = 0.05
-gps_pos_noise_min_m = 0.1
-gps_alt_noise_min_m = 0.15
-"""
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 
-class TruthStates:
-    """`quadsil/1/state` samples (ground truth included) from the autopilot's zenoh session."""
-
-    def __init__(self, port: int) -> None:
-        import zenoh
-
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"peer"')
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        cfg.insert_json5("listen/endpoints", "[]")
-        cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-        self.session = zenoh.open(cfg)
-        self.samples: list[tuple[float, dict]] = []
-        self._lock = threading.Lock()
-        self.sub = self.session.declare_subscriber("quadsil/1/state", self._on)
-
-    def _on(self, sample) -> None:
-        doc = json.loads(sample.payload.to_bytes())
-        with self._lock:
-            self.samples.append((time.monotonic(), doc))
-
-    def truth_since(self, t_wall: float) -> list[list[float]]:
-        with self._lock:
-            return [
-                d["truth"]["position_m"] for t, d in self.samples if t >= t_wall and d.get("truth")
-            ]
-
-    def close(self) -> None:
-        self.sub.undeclare()
-        self.session.close()
-
-
 def hover_params(tmp_path: Path, **flight) -> str:
-    (tmp_path / "ekf.toml").write_text(EKF_FOR_HOVER)
-    lines = ["[estimator]", 'params = "ekf.toml"', "[flight]"]
-    lines += [f"{k} = {v}" for k, v in flight.items()]
-    p = tmp_path / "ap.toml"
-    p.write_text("\n".join(lines) + "\n")
-    return str(p)
+    return write_params(tmp_path, {"flight": flight} if flight else None)
 
 
-def arm_and_take_off(gcs: Gcs, z: TruthStates, alt_m: float, timeout_s: float = 60.0) -> list:
+def arm_and_take_off(gcs: Gcs, z: StateSubscriber, alt_m: float, timeout_s: float = 60.0) -> list:
     """Arm (once the estimator has converged), take off, and return the true position once it
     has settled near `alt_m`: within 0.25 m of it (the EKF's altitude error is ~0.1 m) and
     steady, within 0.05 m, over the last second of wall time (the mean of that second)."""
@@ -333,7 +292,7 @@ def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
     try:
         with running(plant, ap):
             gcs.wait_heartbeat(30)
-            z = TruthStates(z_port)
+            z = StateSubscriber(z_port)
             try:
                 hold = arm_and_take_off(gcs, z, 2.0)
                 t_hold = time.monotonic()

@@ -30,8 +30,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mav2
 
 from tests.conftest import free_tcp_port, free_udp_port
-from tests.e2e.test_faults import TruthStates, _stats_line, arm_and_take_off, hover_params
+from tests.e2e.test_faults import _stats_line, arm_and_take_off, hover_params
 from tests.support.procs import Gcs, Proc, running
+from tests.support.zenoh_states import StateSubscriber
 
 pytestmark = pytest.mark.e2e
 
@@ -221,7 +222,7 @@ def _fuzz(fuzzers: list[Fuzzer], per_port: int, rate: float, deadline_s: float) 
     return time.monotonic() - t0
 
 
-def _hover_deviation(z: TruthStates, since: float, at: list[float]) -> tuple[float, int]:
+def _hover_deviation(z: StateSubscriber, since: float, at: list[float]) -> tuple[float, int]:
     pts = np.array(z.truth_since(since))
     assert len(pts), "no truth samples"
     return float(np.linalg.norm(pts - np.array(at), axis=1).max()), len(pts)
@@ -249,7 +250,7 @@ def test_fuzz_every_port_while_hovering(tmp_path) -> None:
     try:
         with running(plant, ap):
             gcs.wait_heartbeat(30)
-            z = TruthStates(z_port)
+            z = StateSubscriber(z_port)
             try:
                 hover = arm_and_take_off(gcs, z, 2.0)
                 t_start = time.monotonic()
@@ -306,7 +307,7 @@ def test_valid_frames_from_a_stranger_do_not_take_the_plant_link(tmp_path) -> No
     try:
         with running(plant, ap):
             gcs.wait_heartbeat(30)
-            z = TruthStates(z_port)
+            z = StateSubscriber(z_port)
             try:
                 hover = arm_and_take_off(gcs, z, 2.0)
                 t_start = time.monotonic()

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from tests.conftest import free_udp_port
+from tests.support.params import write_params
 from tests.support.procs import Proc, mavutil, wait_for
 
 # MAV_CMD
@@ -28,26 +29,6 @@ USER_1 = 31010
 ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
 ARMED_FLAG, CUSTOM_MODE_FLAG = 128, 1
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
-
-# The hover scenario's sensors are quieter than the estimator's defaults assume (as in
-# tests/e2e/test_autopilot_flight.py): configure the filter for the sensors flown.
-EKF_FOR_HOVER = """[ekf]
-accel_noise_mps2_rthz = 0.05
-baro_noise_m = 0.05
-gps_pos_noise_min_m = 0.1
-gps_alt_noise_min_m = 0.15
-"""
-
-
-def write_params(tmp_path: Path, sections: dict[str, dict[str, float]] | None = None) -> str:
-    (tmp_path / "ekf.toml").write_text(EKF_FOR_HOVER)
-    lines = ["[estimator]", 'params = "ekf.toml"']
-    for sec, kv in (sections or {}).items():
-        lines.append(f"[{sec}]")
-        lines += [f"{k} = {v}" for k, v in kv.items()]
-    p = tmp_path / "ap.toml"
-    p.write_text("\n".join(lines) + "\n")
-    return str(p)
 
 
 class Station:
