@@ -411,7 +411,8 @@ class HilCounters:
     malformed: int = 0  # bad CRC, bad prefix, truncated, unknown id
     other_messages: int = 0  # valid MAVLink we do not use (HEARTBEAT, ...)
     late_steps: int = 0  # real time: sent more than half a period after the deadline
-    zero_input_steps: int = 0  # real time: stepped with zero inputs (no or stale controls)
+    zero_input_steps: int = 0  # real time: zero inputs because the controls went stale
+    startup_steps: int = 0  # real time: zero inputs before the first controls arrived
     peer_changes: int = 0  # the peer's address changed (autopilot restarted)
     foreign_datagrams: int = 0  # valid MAVLink from someone else while the peer is alive
     round_trip: LatencyStats = field(default_factory=LatencyStats)  # HIL_SENSOR -> controls
@@ -432,6 +433,7 @@ class HilCounters:
                 "other_messages",
                 "late_steps",
                 "zero_input_steps",
+                "startup_steps",
                 "peer_changes",
                 "foreign_datagrams",
             )
@@ -936,7 +938,10 @@ class HilServer:
                     u, armed = latest.inputs, latest.armed
                 else:
                     u, armed = ZERO_INPUTS, False  # the autopilot is silent or gone
-                    c.zero_input_steps += 1
+                    if latest is None:
+                        c.startup_steps += 1  # no controls yet: the autopilot is starting
+                    else:
+                        c.zero_input_steps += 1
                 self.last_actuators = latest
                 self._advance(u, armed)
                 packets = self._encode(self.k)
