@@ -7,6 +7,7 @@ lockstep), as PX4 does.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 from dataclasses import dataclass
@@ -134,9 +135,13 @@ class GcsEndpoint:
         return True
 
     def ack(self, msg, command: int, result: int, text: str = "") -> None:
-        self.mav.command_ack_send(
-            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-        )
+        """COMMAND_ACK to the client that sent the command only (others did not ask)."""
+        only = getattr(self.link, "only", None)
+        addr = getattr(msg, "_quadsil_addr", None)
+        with only(addr) if only is not None else contextlib.nullcontext():
+            self.mav.command_ack_send(
+                command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
 
     def statustext(self, severity: int, text: str) -> None:
         self.mav.statustext_send(severity, text[:50].encode())

@@ -8,10 +8,12 @@ anything in the last `client_timeout_s` seconds. So one `gs record` can hold 145
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import sys
 import time
+from collections.abc import Iterator
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -98,10 +100,22 @@ class UdpServerLink:
         # Message ids to decode (None: all). The plant link sets it: every step brings four
         # frames and the estimator in use needs only some of them.
         self.wanted: set[int] | None = None
+        self._only: Addr | None = None
         self.latest_raw: dict[int, bytes] = {}
         self.last_rx_wall: float | None = None
 
+    @contextlib.contextmanager
+    def only(self, addr: Addr | None) -> Iterator[None]:
+        """Within the block, send to `addr` alone (a reply to one client); None: to all."""
+        prev, self._only = self._only, addr
+        try:
+            yield
+        finally:
+            self._only = prev
+
     def targets(self) -> list[Addr]:
+        if self._only is not None:
+            return [self._only]
         now = time.monotonic()
         out = [self.remote] if self.remote is not None else []
         for addr, seen in list(self.clients.items()):

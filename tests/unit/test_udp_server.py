@@ -75,3 +75,43 @@ def test_every_recent_client_gets_the_traffic() -> None:
         a.close()
         b.close()
         link.close()
+
+
+def test_a_command_ack_goes_to_the_sender_only() -> None:
+    from autopilot.mavlink.gcs import GcsEndpoint
+
+    link = UdpServerLink("udpin:127.0.0.1:0", 1, 1, "t")
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        gcs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        cmd = mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(gcs)
+        for s in (a, b):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.5)
+        b.sendto(_frames()[0], link.local)  # b is a known client too
+        a.sendto(cmd, link.local)
+        deadline = time.monotonic() + 2
+        msgs: list = []
+        while len(link.clients) < 2 and time.monotonic() < deadline:
+            msgs += link.recv_all()
+        command = next(m for m in msgs if m.get_type() == "COMMAND_LONG")
+        ep = GcsEndpoint(link)
+        ep.ack(command, 400, 0)
+        ep.statustext(6, "for everyone")
+
+        def kinds(s: socket.socket) -> list[str]:
+            rx, out = mavlink2.MAVLink(None), []
+            try:
+                while True:
+                    data, _ = s.recvfrom(2048)
+                    out += [m.get_type() for m in rx.parse_buffer(data) or []]
+            except TimeoutError:
+                return out
+
+        assert kinds(a) == ["COMMAND_ACK", "STATUSTEXT"]
+        assert kinds(b) == ["STATUSTEXT"]
+    finally:
+        a.close()
+        b.close()
+        link.close()
