@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 from quadsil import wire
+from quadsil.signing import SigningKeyError
 from quadsil.tomlconfig import ConfigError
 
 
@@ -35,6 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--api-bind", help="local API port (14580+i)")
     p.add_argument("--sysid", type=int, help="MAVLink system id 1..254 (i+1)")
     p.add_argument("--params", type=Path, help="parameter TOML (loop, flight, estimator...)")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        help="MAVLink 2 signing on the GCS and API links: 32-byte key file, mode 600",
+    )
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
     p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
     p.add_argument("--controller", choices=("ft", "pid", "smc"), help="overrides the params")
@@ -84,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"autopilot: {e}", file=sys.stderr)
         return 2
+    except SigningKeyError as e:
+        print(f"autopilot: {e}", file=sys.stderr)
+        return 2
     except (OSError, RuntimeError, ValueError) as e:
         print(f"autopilot: cannot start: {e}", file=sys.stderr)
         return 1
@@ -106,6 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         ap.close()
         print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
+        if args.signing_key is not None:
+            from quadsil import signing
+
+            sig = {g.link.name: signing.counts(g.link.mav) for g in ap.gcs}
+            print(f"autopilot: signing {json.dumps(sig)}", flush=True)
         _report_timing(ap, args.timing_json)
     return 0
 
@@ -234,6 +249,12 @@ def build(args: argparse.Namespace):
         for name, url, bind in (("gcs", args.gcs, args.gcs_bind), ("api", args.api, args.api_bind))
         if url and url.lower() != "none"
     ]
+    if args.signing_key is not None:
+        from quadsil import signing
+
+        key = signing.load_key(args.signing_key)
+        for i, g in enumerate(gcs):
+            signing.apply(g.link.mav, key, link_id=i)
     tcfg = with_flags(params.telemetry, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     telemetry = None if args.no_zenoh or not tcfg.enabled else Telemetry(args.sysid, tcfg)
     ap = Autopilot(

@@ -54,9 +54,10 @@ class Opts:
     zenoh_config: str | None = None
     zenoh_connect: list[str] = field(default_factory=list)
     timeout: float = 10.0
+    signing_key: str | None = None
 
     def open(self) -> VehicleLink:
-        lk = VehicleLink(self.link, self.sysid, self.timeout)
+        lk = VehicleLink(self.link, self.sysid, self.timeout, signing_key=self.signing_key)
         lk.wait_heartbeat()
         return lk
 
@@ -111,8 +112,12 @@ def main_options(
     timeout: Annotated[
         float, typer.Option(help="seconds to wait for the vehicle / an acknowledgement", min=0.1)
     ] = 10.0,
+    signing_key: Annotated[
+        str | None,
+        typer.Option(help="MAVLink 2 signing key file (32 bytes, mode 600), as the autopilot's"),
+    ] = None,
 ) -> None:
-    ctx.obj = Opts(link, sysid, zenoh_config, list(zenoh_connect or []), timeout)
+    ctx.obj = Opts(link, sysid, zenoh_config, list(zenoh_connect or []), timeout, signing_key)
 
 
 # --- vehicle commands ----------------------------------------------------------------------

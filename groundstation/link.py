@@ -144,6 +144,7 @@ class VehicleLink:
         source_component: int = MAV_COMP_ID_MISSIONPLANNER,
         fallback: bool = True,
         quiet: bool = False,
+        signing_key: str | None = None,
     ) -> None:
         self.requested_url = url
         self.url, note = resolve_url(url, sysid or 1, fallback)
@@ -164,6 +165,14 @@ class VehicleLink:
             raise GsError(f"cannot open link {self.url}: {e}") from None
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
+        if signing_key is not None:
+            from quadsil import signing
+
+            try:
+                signing.apply(self.mav, signing.load_key(signing_key))
+            except signing.SigningKeyError as e:
+                self.conn.close()
+                raise UsageError(str(e)) from None
         self.last: dict[str, object] = {}
         self.last_wall: dict[str, float] = {}
         self.texts: list[tuple[float, int, str]] = []  # (wall time, severity, text)
