@@ -181,8 +181,10 @@ class Autopilot:
         if now_wall < self._next_housekeeping:
             return
         self._next_housekeeping = now_wall + 0.005
-        # Until the plant has answered, tell it where we are (it learns our address from it).
-        if not self._plant_heard and now_wall >= self._next_plant_hb:
+        # Until the plant has answered, and again when it has gone quiet (a restarted plant
+        # waits for its peer to speak first), tell it where we are.
+        quiet = self._last_sensor_wall is not None and now_wall - self._last_sensor_wall > 1.0
+        if (not self._plant_heard or quiet) and now_wall >= self._next_plant_hb:
             self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
             self._next_plant_hb = now_wall + 0.5
         if not self.lockstep:
