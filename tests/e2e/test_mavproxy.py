@@ -9,12 +9,10 @@ effect on the vehicle (HEARTBEAT, LOCAL_POSITION_NED, PARAM_VALUE).
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -23,7 +21,7 @@ import pytest
 from quadsil import px4modes
 from tests.conftest import free_udp_port
 from tests.e2e.test_protocol_support import ARMED_FLAG, IN_AIR, Station, vehicle
-from tests.support.procs import wait_for
+from tests.support.procs import Proc, wait_for
 
 pytestmark = pytest.mark.e2e
 
@@ -31,32 +29,18 @@ MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 MODE = {name: m.custom_mode for name, m in px4modes.MODES.items()}
 
 
-class MavProxy:
+class MavProxy(Proc):
     """mavproxy.py as a child process: commands on stdin, output collected by a thread."""
 
     def __init__(self, port: int, cwd: Path) -> None:
-        env = dict(os.environ, MAVLINK20="1", HOME=str(cwd), PYTHONUNBUFFERED="1")
-        self.p = subprocess.Popen(
-            [sys.executable, str(MAVPROXY), "--master", f"udpin:127.0.0.1:{port}"],
+        super().__init__(
+            [str(MAVPROXY), "--master", f"udpin:127.0.0.1:{port}"],
+            "mavproxy",
+            module=False,
             cwd=cwd,  # mav.tlog and mav.parm land here, not in the repository
-            env=env,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
+            env={"HOME": str(cwd)},
+            stdin=True,
         )
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    @property
-    def output(self) -> str:
-        return "\n".join(self.lines)
 
     def send(self, line: str) -> None:
         assert self.p.stdin is not None and self.p.poll() is None, self.output

@@ -26,13 +26,25 @@ ROOT = Path(__file__).resolve().parents[2]
 class Proc:
     """A child process whose output is collected in the background (never blocks on a pipe)."""
 
-    def __init__(self, args: list[str], name: str) -> None:
+    def __init__(
+        self,
+        args: list[str],
+        name: str,
+        *,
+        module: bool = True,
+        cwd: Path | None = None,
+        env: dict[str, str] | None = None,
+        stdin: bool = False,
+    ) -> None:
+        """`python -m args...` (module=True) or `python args...` (a script path first), in
+        cwd (default the repository), with env added to ours, stdin a pipe if asked."""
         self.name = name
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        full_env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **(env or {}))
         self.p = subprocess.Popen(
-            [sys.executable, "-m", *args],
-            cwd=ROOT,
-            env=env,
+            [sys.executable, *(["-m"] if module else []), *args],
+            cwd=cwd or ROOT,
+            env=full_env,
+            stdin=subprocess.PIPE if stdin else None,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
