@@ -239,10 +239,7 @@ def build(args: argparse.Namespace):
     if hasattr(plant, "wanted"):
         from autopilot.core import PLANT_MESSAGES
 
-        wanted = set(PLANT_MESSAGES[est_name])
-        if est_name == "ekf" and est_params.ekf.initial_attitude == "truth":
-            wanted.add(115)  # HIL_STATE_QUATERNION, to align on once
-        plant.wanted = wanted
+        plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
     rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
     gcs = [
         GcsEndpoint(UdpServerLink(url, args.sysid, 1, name, _addr(bind)), s.heartbeat_hz, rates)

@@ -59,8 +59,9 @@ CAPABILITIES = (
 ARM_FORCE_MAGIC = 21196
 HIL_SENSOR_RESET = 1 << 31
 HIL_STATE_QUATERNION_ID = 115
-# What each estimator needs decoded from the plant link (others are skipped undecoded).
-PLANT_MESSAGES = {"ekf": {0, 107, 113}, "mocap": {0, 107, 113, 331}, "truth": {0, 107, 113, 115}}
+# Plant messages the core itself needs decoded (HEARTBEAT, HIL_SENSOR, HIL_GPS for the GPS
+# streams); each estimator adds its `consumes`; the link skips the rest undecoded.
+PLANT_MESSAGES = frozenset({0, 107, 113})
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
 

@@ -52,6 +52,11 @@ class Estimator(Protocol):
     name: str
 
     @property
+    def consumes(self) -> frozenset[int]:
+        """Plant message ids it needs decoded beyond HIL_SENSOR and HIL_GPS."""
+        ...
+
+    @property
     def origin(self) -> GeoOrigin | None: ...
 
     def reset(self) -> None: ...

@@ -50,6 +50,12 @@ ALIGN_ACCEL_TOL_MPS2 = 2.5  # | |f| - g | allowed at alignment
 class InsEstimator:
     name = "ekf"
 
+    @property
+    def consumes(self) -> frozenset[int]:
+        """Plant messages used beyond HIL_SENSOR/HIL_GPS: HIL_STATE_QUATERNION (115) only to
+        align on, when ekf.initial_attitude = "truth"."""
+        return frozenset({115}) if self.params.ekf.initial_attitude == "truth" else frozenset()
+
     def __init__(self, params: EstimatorParams | None = None):
         self.params = params or EstimatorParams()
         self.reset()

@@ -46,6 +46,7 @@ def attitude_error_world(q_meas, q_est) -> tuple[float, float, float]:
 
 class MocapEstimator:
     name = "mocap"
+    consumes = frozenset({331})  # ODOMETRY, beyond HIL_SENSOR/HIL_GPS
 
     def __init__(self, params: EstimatorParams | None = None):
         self.params = params or EstimatorParams()

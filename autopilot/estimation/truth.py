@@ -28,6 +28,7 @@ VEL_QUANT_STD_MPS = 0.01 / math.sqrt(12.0)
 
 class TruthEstimator:
     name = "truth"
+    consumes = frozenset({115})  # HIL_STATE_QUATERNION, beyond HIL_SENSOR/HIL_GPS
 
     def __init__(self, params: EstimatorParams | None = None):
         self.params = params or EstimatorParams()
