@@ -462,7 +462,7 @@ def test_docs_describe_the_schema_and_the_config():
     row = ", ".join(f"{rates.hz(t):g}" for t in TELEMETRY_TOPICS)
     assert f"| {row} |" in doc, row
     blocks = re.findall(r"```json5\n(.*?)```", doc, flags=re.S)
-    assert len(blocks) == 2
+    assert len(blocks) == 3  # autopilot, watcher, access control
     for text in blocks:
         zenoh.Config.from_json5(text)  # raises on an unknown key or value
     assert "BENCH_FIGURES" not in doc
