@@ -35,13 +35,16 @@ class Proc:
         cwd: Path | None = None,
         env: dict[str, str] | None = None,
         stdin: bool = False,
+        prefix: list[str] | None = None,
     ) -> None:
         """`python -m args...` (module=True) or `python args...` (a script path first), in
-        cwd (default the repository), with env added to ours, stdin a pipe if asked."""
+        cwd (default the repository), with env added to ours, stdin a pipe if asked; prefix
+        runs it through a wrapper that execs it (`ip netns exec NS`), so signals still reach
+        the program."""
         self.name = name
         full_env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **(env or {}))
         self.p = subprocess.Popen(
-            [sys.executable, *(["-m"] if module else []), *args],
+            [*(prefix or []), sys.executable, *(["-m"] if module else []), *args],
             cwd=cwd or ROOT,
             env=full_env,
             stdin=subprocess.PIPE if stdin else None,
