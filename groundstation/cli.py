@@ -674,6 +674,77 @@ def demo(
         raise fail(e) from None
 
 
+@app.command()
+def bench(
+    rate: Annotated[float, typer.Option(help="HIL and control rate, Hz")] = 500.0,
+    duration: Annotated[
+        float | None, typer.Option(help="seconds over all phases [default: 60; --soak 600]")
+    ] = None,
+    lockstep: Annotated[bool, typer.Option(help="lockstep: report the speed factor")] = False,
+    plant_cpu: Annotated[int | None, typer.Option(help="pin simplant to this CPU")] = None,
+    autopilot_cpu: Annotated[
+        int | None, typer.Option(help="pin the autopilot loop to this CPU")
+    ] = None,
+    priority: Annotated[
+        int | None, typer.Option(help="SCHED_FIFO priority of both loops", min=1, max=99)
+    ] = None,
+    no_rt: Annotated[
+        bool,
+        typer.Option(
+            "--no-rt",
+            help="no pinning, normal priority [default: the plant on the first allowed CPU, "
+            "the autopilot on the second, both SCHED_FIFO 50 where permitted]",
+        ),
+    ] = False,
+    no_zenoh: Annotated[bool, typer.Option("--no-zenoh", help="no telemetry")] = False,
+    json_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--json", help="report [default: results/bench/bench.json; --soak: soak.json]"
+        ),
+    ] = None,
+    phases: Annotated[str, typer.Option(help="comma-separated: hover, trajectory")] = (
+        "hover,trajectory"
+    ),
+    soak: Annotated[
+        bool, typer.Option(help="one pair in real time, flying; RSS and deadline drift")
+    ] = False,
+    warmup: Annotated[float, typer.Option(help="--soak: warm-up before RSS 'start', s")] = 30.0,
+    sample_every: Annotated[float, typer.Option(help="--soak: sample period, s", min=0.5)] = 10.0,
+) -> None:
+    """Latency/jitter benchmark of simplant + autopilot (docs/timing.md), or a --soak.
+
+    Two phases (hover, the paper's trajectory), each a fresh pair of processes; writes the
+    JSON, a text table and a histogram PNG (same stem). --lockstep reports the speed factor.
+    --soak: one pair for --duration, flying circle and figure-8 back to back; writes
+    soak.json/.txt/.png (RSS and period-error p99 against time, a verdict).
+    """
+    from groundstation import bench as b
+
+    req = b.BenchRequest(
+        rate_hz=rate,
+        duration_s=duration,
+        lockstep=lockstep,
+        plant_cpu=plant_cpu,
+        autopilot_cpu=autopilot_cpu,
+        priority=priority,
+        no_rt=no_rt,
+        zenoh=not no_zenoh,
+        json_path=json_path,
+        phases=tuple(x for x in phases.split(",") if x),
+        soak=soak,
+        warmup_s=warmup,
+        sample_s=sample_every,
+    )
+    try:
+        b.run_request(req, " ".join(["gs", *sys.argv[1:]]), lambda s: print(s, flush=True))
+    except GsError as e:
+        raise fail(e) from None
+    except KeyboardInterrupt:
+        err.print("gs: interrupted")
+        raise typer.Exit(130) from None
+
+
 def main() -> None:
     app()
 
