@@ -4,7 +4,9 @@ OUT.tlog: pymavlink's/QGroundControl's telemetry log format: for each message an
 big-endian wall-clock timestamp in microseconds since the epoch, then the raw MAVLink packet
 (mavlogdump.py OUT.tlog reads it). OUT.telemetry.jsonl: one zenoh sample a line,
 `{"wall_s": ..., "key": "quadsil/1/state", "payload": {...}}`. Both files are flushed at
-least every FLUSH_S, so a kill loses at most the last second.
+least every FLUSH_S (a background thread, also when nothing arrives), so a kill -9 of the
+recorder loses at most the last FLUSH_S and tears at most the last record of each file
+(tests/e2e/test_kill9_recordings.py).
 """
 
 from __future__ import annotations
@@ -171,13 +173,16 @@ class Recorder:
 
 
 def read_jsonl(path: Path) -> list[tuple[str, dict]]:
-    """(topic, payload) of every line; a torn last line (a killed recorder) is skipped."""
+    """(topic, payload) of every line; a torn last line (a killed recorder) is skipped, and
+    so are undecodable bytes (a file damaged otherwise) rather than failing the whole read."""
     out = []
-    with open(path) as f:
+    with open(path, encoding="utf-8", errors="replace") as f:
         for line in f:
             try:
                 d = json.loads(line)
             except ValueError:
+                continue
+            if not isinstance(d, dict):
                 continue
             key = d.get("key", "")
             topic = "gs_event" if key == EVENT_KEY else key.rsplit("/", 1)[-1]
