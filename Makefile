@@ -5,7 +5,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint demo paper bench clean
+.PHONY: venv test lint demo paper bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,9 +31,13 @@ paper: $(STAMP)
 
 bench: $(STAMP)
 	MAVLINK20=1 $(PY) -m bench.run
-	MAVLINK20=1 $(PY) -m bench.bench_realtime --rate 500 --duration 60
-	MAVLINK20=1 $(PY) -m bench.bench_realtime --rate 1000 --duration 60 --json results/bench/bench_1000hz.json
-	MAVLINK20=1 $(PY) -m bench.bench_realtime --lockstep --rate 500 --duration 20 --json results/bench/bench_lockstep.json
+	MAVLINK20=1 $(VENV)/bin/gs bench --rate 500 --duration 60
+	MAVLINK20=1 $(VENV)/bin/gs bench --rate 1000 --duration 60 --json results/bench/bench_1000hz.json
+	MAVLINK20=1 $(VENV)/bin/gs bench --lockstep --rate 500 --duration 20 --json results/bench/bench_lockstep.json
+
+# 10 minutes of one process pair in real time, flying (docs/timing.md); not part of `make bench`.
+soak: $(STAMP)
+	MAVLINK20=1 $(VENV)/bin/gs bench --soak --duration 600 --json results/bench/soak.json
 
 clean:
 	rm -rf $(VENV) results runs .pytest_cache .ruff_cache

@@ -1,7 +1,9 @@
 """`make bench`: every benchmark, one after the other, figures printed.
 
 Benchmarks measure; they assert nothing. Run them on an idle machine: the figures of a loaded
-2-core machine say more about the other load than about this code.
+2-core machine say more about the other load than about this code. The latency/jitter
+benchmark of the real processes is `gs bench` (groundstation/bench.py, docs/timing.md):
+`make bench` runs it after these, at 500 Hz, 1 kHz and in lockstep; `make soak` is separate.
 """
 
 from __future__ import annotations
