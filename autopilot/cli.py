@@ -12,7 +12,7 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from quadsil import wire
+from quadsil import hilcodec, wire
 from quadsil.signing import SigningKeyError
 from quadsil.tomlconfig import ConfigError
 
@@ -55,6 +55,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--priority", type=int, help="SCHED_FIFO priority 1..99 of the loop thread, if allowed"
     )
+    p.add_argument(
+        "--spin-us",
+        type=float,
+        default=0.0,
+        help="lockstep: poll for the plant's next step up to this many microseconds before "
+        "sleeping (0: off); faster with a core per process, wasteful without",
+    )
     p.add_argument("--timing-json", type=Path, help="write the run's timing + histograms here")
     return p
 
@@ -85,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if not 1 <= args.sysid <= 254:
         print("autopilot: --sysid must be in 1..254", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.spin_us <= 100_000.0:  # NaN fails too
+        print(f"autopilot: --spin-us must be in [0, 100000], got {args.spin_us}", file=sys.stderr)
         return 2
     try:
         ap, telemetry = build(args)
@@ -240,6 +250,7 @@ def build(args: argparse.Namespace):
         from autopilot.core import PLANT_MESSAGES
 
         plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
+        plant.fast = hilcodec.BY_ID  # the per-step HIL frames: struct, not pymavlink
     rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
     gcs = [
         GcsEndpoint(UdpServerLink(url, args.sysid, 1, name, _addr(bind)), s.heartbeat_hz, rates)
@@ -262,6 +273,7 @@ def build(args: argparse.Namespace):
         plant=plant,
         gcs=gcs,
         lockstep=not args.realtime,
+        spin_s=args.spin_us * 1e-6,
         telemetry=telemetry or NullTelemetry(args.sysid),
         timing=LoopTiming(params.loop.rate_hz),
         controller_name=ctrl_name,

@@ -38,7 +38,7 @@ from autopilot.mavlink.gcs import (
 from autopilot.mavlink.link import Link
 from autopilot.params import AutopilotParams
 from autopilot.types import ControlOutput, Inputs, VehicleState
-from quadsil import frames, px4modes
+from quadsil import frames, hilcodec, px4modes
 
 # Command ids from pymavlink's common dialect (one source for the numbers);
 # MAV_CMD_USER_1 (31010) is quadsil's "fly a library trajectory".
@@ -102,6 +102,7 @@ class Autopilot:
     counters: Counters = field(default_factory=Counters)
     controller_name: str = ""
     on_tick: Callable[[Autopilot], None] | None = None
+    spin_s: float = 0.0  # lockstep: poll for the plant's next step this long before sleeping
     _t_s: float = 0.0
     _last_sensor_usec: int = -1
     _next_tick_s: float = 0.0
@@ -154,13 +155,18 @@ class Autopilot:
         fds = [lk.fileno() for lk in links]
         by_fd = dict(zip(fds, links, strict=True))
         end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
+        # Lockstep spin (`spin_s` > 0): after answering the plant, poll (select with no
+        # timeout) instead of sleeping until its next step arrives or the window closes.
+        spin_s = self.spin_s if self.lockstep else 0.0
+        spin_until = 0.0
         while not self._stop:
             now = time.monotonic()
             if end is not None and now >= end:
                 break
             self._housekeeping(now)
+            timeout = 0.0 if spin_s and time.perf_counter() < spin_until else 0.02
             try:
-                ready, _, _ = select.select(fds, [], [], 0.02)
+                ready, _, _ = select.select(fds, [], [], timeout)
             except InterruptedError:
                 continue
             for fd in ready:
@@ -170,6 +176,8 @@ class Autopilot:
                         self.on_plant_message(msg)
                     else:
                         self.on_gcs_message(self._endpoint(link), msg)
+                if spin_s and link is self.plant:
+                    spin_until = time.perf_counter() + spin_s
 
     def _endpoint(self, link: Link) -> GcsEndpoint:
         for g in self.gcs:
@@ -257,12 +265,18 @@ class Autopilot:
         self.estimator.on_imu(plant_codec.imu_from_hil_sensor(msg))
         est_us = (time.perf_counter() - t_est0) * 1e6
         t = usec * 1e-6
-        if t + 1e-9 >= self._next_tick_s:
-            self._control_tick(t, est_us, t_rx)
+        tick = t + 1e-9 >= self._next_tick_s
+        if tick:
+            state, out = self._control_tick(t)
             self._next_tick_s = max(self._next_tick_s + self.period_s, t + 0.5 * self.period_s)
         self._send_controls(usec)
+        s2a_us = (time.perf_counter() - t_rx) * 1e6
+        # Everything below waits until the inputs are on the wire: in lockstep the plant
+        # integrates meanwhile. Its decisions take effect from the next tick (2 ms at 500 Hz).
+        if tick:
+            self._after_tick(t, state, out, est_us, t_rx)
         if self.timing is not None:
-            self.timing.add("sensor_to_actuator_us", (time.perf_counter() - t_rx) * 1e6)
+            self.timing.add("sensor_to_actuator_us", s2a_us)
 
     def _on_time_jump(self, usec: int) -> None:
         self.counters.time_jumps += 1
@@ -275,19 +289,10 @@ class Autopilot:
             self.flight.disarm(force=True)
             self.flight.events.append(Event(2, "Failsafe: plant time jumped, disarmed"))
 
-    def _control_tick(self, t: float, est_us: float, t_rx: float) -> None:
+    def _control_tick(self, t: float) -> tuple[VehicleState, Any]:
+        """The control path, before the inputs are sent: estimate, flight logic, controller."""
         self.counters.control_ticks += 1
-        if self.timing is not None:
-            self.timing.add("estimator_us", est_us)
-            self.timing.tick(t if self.lockstep else t_rx)
         state: VehicleState = self.estimator.state()
-        health = self._health = self.estimator.health()
-        if not health.valid and self.flight.armed:
-            self.flight.failsafe_land(f"estimator: {health.reason}")
-        self._check_fence(state)
-        if self.home is None and health.valid and not self.flight.armed:
-            self._set_home()  # PX4: home is the first valid global position, reset at arming
-        self._maybe_autostart(health.valid)
         out = self.flight.update(t, state, self._u_applied[0])
         if out.reset_controller:
             self.controller.reset()
@@ -311,6 +316,25 @@ class Autopilot:
             self._u_applied = u
             self._last_out = co
         self._reference = out.reference if out.motors_on else None
+        return state, out
+
+    def _after_tick(self, t: float, state: VehicleState, out, est_us: float, t_rx: float) -> None:
+        """After the send: the controller's state advance, estimator health and the failsafes
+        that follow from it, geofence, home, autostart, telemetry (as PX4's commander and
+        loggers run beside the rate controller, not in its path)."""
+        finish = getattr(self.controller, "finish", None)
+        if finish is not None:
+            finish()
+        if self.timing is not None:
+            self.timing.add("estimator_us", est_us)
+            self.timing.tick(t if self.lockstep else t_rx)
+        health = self._health = self.estimator.health()
+        if not health.valid and self.flight.armed:
+            self.flight.failsafe_land(f"estimator: {health.reason}")
+        self._check_fence(state)
+        if self.home is None and health.valid and not self.flight.armed:
+            self._set_home()  # PX4: home is the first valid global position, reset at arming
+        self._maybe_autostart(health.valid)
         self._publish(t, state, out, health)
         if self.on_tick is not None:
             self.on_tick(self)
@@ -380,7 +404,11 @@ class Autopilot:
         controls, mode, flags = plant_codec.actuator_fields(
             self._u_applied, self.flight.armed and self._motors_on, self.lockstep
         )
-        self.plant.mav.hil_actuator_controls_send(usec, controls, mode, flags)
+        send_fast = getattr(self.plant, "send_fast", None)
+        if send_fast is not None:  # wire order: time_usec, flags, controls[16], mode
+            send_fast(hilcodec.HIL_ACTUATOR_CONTROLS, usec, flags, *controls, mode)
+        else:
+            self.plant.mav.hil_actuator_controls_send(usec, controls, mode, flags)
 
     # --- ground-station side --------------------------------------------------------------
     def snapshot(self) -> streams.Snapshot:

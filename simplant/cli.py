@@ -2,7 +2,7 @@
 
     simplant --link udpin:127.0.0.1:4560 [--realtime] [--rate HZ] [--physics-rate HZ]
              [--vehicle FILE] [--scenario FILE] [--seed N] [--ideal] [--duration S]
-             [--lockstep-timeout S] [--log FILE]
+             [--lockstep-timeout S] [--spin-us US] [--log FILE]
 
 Prints one status line on start, the link counters as one JSON line at exit; SIGINT/SIGTERM
 stop it cleanly (exit 0). A bad vehicle/scenario file or option exits 2 with 'file: key:
@@ -66,6 +66,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="re-send a step unanswered for S wall seconds (0.5)",
     )
+    p.add_argument(
+        "--spin-us",
+        type=float,
+        default=0.0,
+        metavar="US",
+        help="lockstep: poll for the answer up to US microseconds before sleeping (0: off); "
+        "faster with a core per process, wasteful without",
+    )
     p.add_argument("--log", default=None, metavar="FILE", help="CSV of every step")
     return p
 
@@ -81,6 +89,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not 0 <= args.instance <= 253:
             return _fail("--instance must be in 0..253", 2)
         args.link = f"udpin:127.0.0.1:{wire.PLANT_PORT + args.instance}"
+    if not (0.0 <= args.spin_us <= 100_000.0):  # NaN fails too
+        return _fail(f"--spin-us: must be in [0, 100000], got {args.spin_us}")
     for name in ("rate", "physics_rate", "duration", "lockstep_timeout"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v >= 0.0):
@@ -112,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         lockstep_timeout_s=args.lockstep_timeout,
         duration_s=args.duration,
         log_path=args.log,
+        spin_s=args.spin_us * 1e-6,
     )
     server = HilServer(plant, config)
     try:

@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadsil import frames, wire
+from quadsil import frames, hilcodec, wire
 
 Vec3 = tuple[float, float, float]
 Inputs = tuple[float, float, float, float]
@@ -51,6 +51,7 @@ DRAIN_MAX = 64  # datagrams read per wake-up before deadlines and stop() are che
 REORDER_WINDOW_US = 1_000_000  # real time: older controls within this window are reordered
 
 _MSG_ACTUATORS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_FAST_DECODE = {_MSG_ACTUATORS: hilcodec.HIL_ACTUATOR_CONTROLS}
 
 
 class PlantLike(Protocol):
@@ -136,7 +137,12 @@ def _rt_mul(r: tuple[Vec3, Vec3, Vec3], v: Sequence[float]) -> Vec3:
 
 
 class Encoder:
-    """Packs the plant's outgoing messages. Owns the MAVLink sequence number (one per frame)."""
+    """Packs the plant's outgoing messages. Owns the MAVLink sequence number (one per frame).
+
+    Frames are packed by `quadsil.hilcodec` (byte-identical to pymavlink, several times
+    faster); with signing on (`signing` set, see `quadsil.signing.apply`) pymavlink packs and
+    signs them. Each encoder takes its message's values in the wire (size-sorted) order.
+    """
 
     def __init__(
         self,
@@ -148,39 +154,32 @@ class Encoder:
         self.estimator_type = estimator_type
         self.reset_counter = 0  # ODOMETRY.reset_counter: bumped on every plant (re)start
 
-    def _pack(self, msg: Any) -> bytes:
+    def _pack(self, codec: hilcodec.MessageCodec, *wire_values: Any) -> bytes:
         mav = self.mav
-        buf = msg.pack(mav)
+        if mav.signing.sign_outgoing:
+            buf = bytes(codec.cls(*codec.fields_from_wire(wire_values)).pack(mav))
+        else:
+            buf = codec.pack(mav.seq, mav.srcSystem, mav.srcComponent, *wire_values)
         mav.seq = (mav.seq + 1) & 0xFF
-        return bytes(buf)
+        return buf
 
     def hil_sensor(self, time_usec: int, imu: Any, reset: bool = False) -> bytes:
         """HIL_SENSOR from an ImuSample: SI units, body FRD; the reset bit if `reset`."""
-        ax, ay, az = imu.accel_frd_mps2
-        gx, gy, gz = imu.gyro_frd_radps
-        mx, my, mz = imu.mag_frd_gauss
         flags = int(imu.fields_updated) & 0xFFFFFFFF  # the plant may set the reset bit too
         if reset:
             flags |= wire.HIL_SENSOR_RESET
         return self._pack(
-            self.mav.hil_sensor_encode(
-                time_usec,
-                ax,
-                ay,
-                az,
-                gx,
-                gy,
-                gz,
-                mx,
-                my,
-                mz,
-                imu.abs_pressure_hpa,
-                imu.diff_pressure_hpa,
-                imu.pressure_alt_m,
-                imu.temperature_c,
-                flags,
-                0,
-            )
+            hilcodec.HIL_SENSOR,
+            time_usec,
+            *imu.accel_frd_mps2,
+            *imu.gyro_frd_radps,
+            *imu.mag_frd_gauss,
+            imu.abs_pressure_hpa,
+            imu.diff_pressure_hpa,
+            imu.pressure_alt_m,
+            imu.temperature_c,
+            flags,
+            0,  # id
         )
 
     def hil_gps(self, time_usec: int, gps: Any) -> bytes:
@@ -189,23 +188,22 @@ class Encoder:
         speed = math.hypot(vn, ve)
         cog = math.degrees(math.atan2(ve, vn)) % 360.0 if speed > 0.0 else NAN
         return self._pack(
-            self.mav.hil_gps_encode(
-                time_usec,
-                _i(gps.fix_type, 0, 255),
-                _i32(gps.lat_deg * 1e7),
-                _i32(gps.lon_deg * 1e7),
-                _i32(gps.alt_m * 1000.0),
-                _u16(gps.eph_m * 100.0),
-                _u16(gps.epv_m * 100.0),
-                _u16(speed * 100.0),
-                _i16(vn * 100.0),
-                _i16(ve * 100.0),
-                _i16(vd * 100.0),
-                _i(cog * 100.0, 0, 35999, UINT16_UNKNOWN),
-                _i(gps.satellites_visible, 0, 254, 255),
-                0,
-                0,
-            )
+            hilcodec.HIL_GPS,
+            time_usec,
+            _i32(gps.lat_deg * 1e7),
+            _i32(gps.lon_deg * 1e7),
+            _i32(gps.alt_m * 1000.0),
+            _u16(gps.eph_m * 100.0),
+            _u16(gps.epv_m * 100.0),
+            _u16(speed * 100.0),
+            _i16(vn * 100.0),
+            _i16(ve * 100.0),
+            _i16(vd * 100.0),
+            _i(cog * 100.0, 0, 35999, UINT16_UNKNOWN),
+            _i(gps.fix_type, 0, 255),
+            _i(gps.satellites_visible, 0, 254, 255),
+            0,  # id
+            0,  # yaw: not available
         )
 
     def hil_state_quaternion(self, time_usec: int, t: Truth) -> bytes:
@@ -214,54 +212,40 @@ class Encoder:
         speed_cmps = _u16(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
         fx, fy, fz = t.specific_force_frd_mps2
         k = 1000.0 / G0_MPS2
-        p, q, r = t.rate_frd_radps
         return self._pack(
-            self.mav.hil_state_quaternion_encode(
-                time_usec,
-                t.q_ned_frd,
-                p,
-                q,
-                r,
-                _i32(t.lat_deg * 1e7),
-                _i32(t.lon_deg * 1e7),
-                _i32(t.alt_m * 1000.0),
-                _i16(vn * 100.0),
-                _i16(ve * 100.0),
-                _i16(vd * 100.0),
-                speed_cmps,  # no wind on the wire: airspeed = ground speed
-                speed_cmps,
-                _i16(fx * k),
-                _i16(fy * k),
-                _i16(fz * k),
-            )
+            hilcodec.HIL_STATE_QUATERNION,
+            time_usec,
+            *t.q_ned_frd,
+            *t.rate_frd_radps,
+            _i32(t.lat_deg * 1e7),
+            _i32(t.lon_deg * 1e7),
+            _i32(t.alt_m * 1000.0),
+            _i16(vn * 100.0),
+            _i16(ve * 100.0),
+            _i16(vd * 100.0),
+            speed_cmps,  # no wind on the wire: airspeed = ground speed
+            speed_cmps,
+            _i16(fx * k),
+            _i16(fy * k),
+            _i16(fz * k),
         )
 
     def odometry(self, time_usec: int, t: Truth) -> bytes:
         """ODOMETRY: truth as full floats, LOCAL_NED position, BODY_FRD velocity and rates."""
-        x, y, z = t.position_ned_m
-        vx, vy, vz = t.velocity_frd_mps
-        p, q, r = t.rate_frd_radps
         return self._pack(
-            self.mav.odometry_encode(
-                time_usec,
-                mavlink.MAV_FRAME_LOCAL_NED,
-                mavlink.MAV_FRAME_BODY_FRD,
-                x,
-                y,
-                z,
-                t.q_ned_frd,
-                vx,
-                vy,
-                vz,
-                p,
-                q,
-                r,
-                UNKNOWN_COVARIANCE,
-                UNKNOWN_COVARIANCE,
-                self.reset_counter & 0xFF,
-                self.estimator_type,
-                100,  # quality: truth is the best there is
-            )
+            hilcodec.ODOMETRY,
+            time_usec,
+            *t.position_ned_m,
+            *t.q_ned_frd,
+            *t.velocity_frd_mps,
+            *t.rate_frd_radps,
+            *UNKNOWN_COVARIANCE,
+            *UNKNOWN_COVARIANCE,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_BODY_FRD,
+            self.reset_counter & 0xFF,
+            self.estimator_type,
+            100,  # quality: truth is the best there is
         )
 
     def step_frames(
@@ -327,6 +311,12 @@ class DatagramParser:
 
     def parse(self, data: bytes) -> list[Any]:
         mav = self.mav
+        if not mav.signing.secret_key:  # HIL_ACTUATOR_CONTROLS by struct; the rest pymavlink
+            frames_ = hilcodec.split_frames(data)
+            if frames_ is not None:
+                msgs = hilcodec.decode_fast(frames_, _FAST_DECODE)
+                if msgs is not None:
+                    return msgs
         try:
             msgs = mav.parse_buffer(data) or []
         except Exception:
@@ -570,6 +560,10 @@ class HilConfig:
     stale_controls_s: float = 0.5  # real time: older controls (or none) = zero inputs
     duration_s: float | None = None  # simulated seconds; None = until stopped
     log_path: str | None = None  # CSV of every step
+    # Lockstep: poll the socket (no sleep) for up to this long after each send before
+    # blocking in select(). Saves the wake-up (~30-40 us) on each exchange when each process
+    # has a core of its own; burns that core otherwise. 0 = off (the default).
+    spin_s: float = 0.0
 
     def validate(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
@@ -578,6 +572,8 @@ class HilConfig:
             raise ValueError(f"lockstep timeout must be > 0 s, got {self.lockstep_timeout_s}")
         if self.duration_s is not None and not (self.duration_s >= 0.0):
             raise ValueError(f"duration must be >= 0 s, got {self.duration_s}")
+        if not (0.0 <= self.spin_s <= 0.1):
+            raise ValueError(f"spin must be in [0, 0.1] s, got {self.spin_s}")
 
 
 LOG_FLUSH_S = 0.5  # the CSV log reaches the disk at least this often (wall seconds)
@@ -651,6 +647,8 @@ class HilServer:
         self.k = 0  # index of the next exchange step
         self.state = _plant_state(plant)
         self.last_actuators: Actuators | None = None
+        self._spin_s = 0.0 if self.config.realtime else self.config.spin_s
+        self._spin_until = 0.0
 
     # --- lifecycle ---------------------------------------------------------------------
     def open(self) -> HilServer:
@@ -745,8 +743,17 @@ class HilServer:
         if tr.fd is None:  # a transport without a pollable fd: poll it
             time.sleep(min(timeout_s, 0.001))
             return True
+        fds = [tr.fd, self._wake_r]
         try:
-            r, _, _ = select.select([tr.fd, self._wake_r], [], [], max(0.0, timeout_s))
+            if self._spin_until:  # lockstep spin window: poll without sleeping
+                t_spin = time.perf_counter()
+                spin_end = min(self._spin_until, t_spin + timeout_s)
+                while time.perf_counter() < spin_end:
+                    if select.select(fds, [], [], 0.0)[0]:
+                        return True
+                self._spin_until = 0.0
+                timeout_s -= time.perf_counter() - t_spin
+            r, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
         except (OSError, ValueError):
             return False
         return bool(r)
@@ -802,6 +809,8 @@ class HilServer:
         # MAVLink over UDP allows several frames per datagram; PX4 and pymavlink parse them all.
         self.transport.send(b"".join(frames_))
         self.counters.sent_frames += len(frames_)
+        if self._spin_s:
+            self._spin_until = time.perf_counter() + self._spin_s
         return self.clock()
 
     def _encode(self, k: int) -> list[bytes]:

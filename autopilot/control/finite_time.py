@@ -75,6 +75,7 @@ class FiniteTimeController:
         cf = g.command_filter
         self.filt_phi = CommandFilter(cf.omega_n_radps, cf.zeta)
         self.filt_theta = CommandFilter(cf.omega_n_radps, cf.zeta)
+        self._pending: tuple | None = None
 
     @property
     def hover_thrust_n(self) -> float:
@@ -82,12 +83,48 @@ class FiniteTimeController:
         return self.params.vehicle.mass_kg * self.params.vehicle.g_mps2
 
     def reset(self) -> None:
+        self._pending = None
         for part in (self.net1, self.net2, self.obs1, self.obs2, self.aux1, self.aux2):
             part.reset()
         self.filt_phi.reset()
         self.filt_theta.reset()
 
+    def finish(self) -> None:
+        """Advance the internal states (auxiliary systems, observers, RBF weights, command
+        filters) by the last update's dt with its values. Idempotent; called by the next
+        update() or reset() if the caller did not."""
+        p = self._pending
+        if p is None:
+            return
+        self._pending = None
+        (eta, u1, u1s, sg2, sg3, sg4, s2, s3, s4, gyro, nn1, nn2, d_t, d_tau,
+         h1, h2, e2, e4, phi_raw, theta_raw, dt_s) = p  # fmt: skip
+        m, grav, arm = self._m, self._g, self._l
+        J0, J1, J2 = self._J
+        r3 = thrust_axis(eta[0], eta[1], eta[2])
+        if self.use_aux:
+            du = (u1s - u1) / m
+            self.aux1.advance((r3[0] * du, r3[1] * du, r3[2] * du), dt_s)
+            self.aux2.advance(((s2 - sg2) * arm / J0, (s3 - sg3) * arm / J1, (s4 - sg4) / J2), dt_s)
+        if self.use_obs:
+            au = u1s / m
+            self.obs1.advance((r3[0] * au, r3[1] * au, r3[2] * au - grav), nn1, d_t, dt_s)
+            self.obs2.advance(
+                (s2 * arm / J0 - gyro[0], s3 * arm / J1 - gyro[1], s4 / J2 - gyro[2]),
+                nn2,
+                d_tau,
+                dt_s,
+            )
+        if h1 is not None:
+            self.net1.update(h1, e2, self._L1inv, dt_s)
+        if h2 is not None:
+            self.net2.update(h2, e4, self._L2inv, dt_s)
+        self.filt_phi.advance(phi_raw, dt_s)
+        self.filt_theta.advance(theta_raw, dt_s)
+
     def update(self, t_s: float, state: VehicleState, ref: Reference, dt_s: float) -> ControlOutput:
+        if self._pending is not None:
+            self.finish()
         g = self.params.ft
         a, eps = self._a, g.sig_eps
         m, grav = self._m, self._g
@@ -202,27 +239,11 @@ class FiniteTimeController:
         s3 = -mm if sg3 < -mm else mm if sg3 > mm else sg3
         s4 = -mm if sg4 < -mm else mm if sg4 > mm else sg4
 
-        # ---- advance the internal states to t + dt ------------------------------------
-        r3 = thrust_axis(eta[0], eta[1], eta[2])
-        if self.use_aux:
-            du = (u1s - u1) / m
-            self.aux1.advance((r3[0] * du, r3[1] * du, r3[2] * du), dt_s)
-            self.aux2.advance(((s2 - sg2) * arm / J0, (s3 - sg3) * arm / J1, (s4 - sg4) / J2), dt_s)
-        if self.use_obs:
-            au = u1s / m
-            self.obs1.advance((r3[0] * au, r3[1] * au, r3[2] * au - grav), nn1, d_t, dt_s)
-            self.obs2.advance(
-                (s2 * arm / J0 - gyro[0], s3 * arm / J1 - gyro[1], s4 / J2 - gyro[2]),
-                nn2,
-                d_tau,
-                dt_s,
-            )
-        if h1 is not None:
-            self.net1.update(h1, e2, self._L1inv, dt_s)
-        if h2 is not None:
-            self.net2.update(h2, e4, self._L2inv, dt_s)
-        self.filt_phi.advance(phi_raw, dt_s)
-        self.filt_theta.advance(theta_raw, dt_s)
+        # ---- the internal states' advance to t + dt: deferred to finish() ---------------
+        # so a caller can send the inputs first (the autopilot does; in lockstep the plant
+        # integrates meanwhile). Any next update() or reset() runs it first: same results.
+        self._pending = (eta, u1, u1s, sg2, sg3, sg4, s2, s3, s4, gyro, nn1, nn2, d_t, d_tau,
+                         h1, h2, e2, e4, phi_raw, theta_raw, dt_s)  # fmt: skip
 
         internals = {
             "e1": tuple(e1),

@@ -19,6 +19,10 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from quadsil.hilcodec import MessageCodec, decode_fast, split_frames
+
+__all__ = ["UdpServerLink", "parse_udp_url", "split_frames"]
+
 Addr = tuple[str, int]
 
 
@@ -102,6 +106,9 @@ class UdpServerLink:
         self.wanted: set[int] | None = None
         self._only: Addr | None = None
         self.latest_raw: dict[int, bytes] = {}
+        # Message ids decoded by quadsil.hilcodec instead of pymavlink (the plant link sets
+        # it: the per-step HIL messages). Unsigned frames only: with signing on, pymavlink.
+        self.fast: dict[int, MessageCodec] | None = None
         self.last_rx_wall: float | None = None
 
     @contextlib.contextmanager
@@ -137,44 +144,72 @@ class UdpServerLink:
                 break
             except OSError:
                 continue  # e.g. ICMP port unreachable from an earlier send
-            now = time.monotonic()
-            if self.wanted is not None:
-                data = self._keep_wanted(data)
-                if not data:
-                    self.clients[addr] = self.last_rx_wall = now
-                    continue
+            out.extend(self.parse_datagram(data, addr))
+        return out
+
+    def parse_datagram(self, data: bytes, addr: Addr) -> list:
+        """The good messages of one datagram from `addr` (each tagged with it, for replies);
+        malformed frames counted, never raised."""
+        now = time.monotonic()
+        msgs = None
+        if self.wanted is not None or self.fast is not None:
+            frames_ = split_frames(data)
+            if frames_ is not None:
+                if self.wanted is not None:
+                    frames_ = self._keep_wanted(frames_)
+                    if not frames_:
+                        self.clients[addr] = self.last_rx_wall = now
+                        return []
+                    data = b"".join(f for _, f in frames_)
+                if self.fast is not None and not self.mav.signing.secret_key:
+                    msgs = decode_fast(frames_, self.fast)
+        if msgs is None:  # anything the fast path does not take: pymavlink decides and counts
+            if self.mav.buf_len():
+                # A frame never spans UDP datagrams: what an earlier one left (a truncated frame,
+                # perhaps another client's) must not swallow this one's frames.
+                self.bad_packets += 1
+                self._reset_parser()
             try:
                 msgs = self.mav.parse_buffer(data) or []
             except Exception:
                 self.bad_packets += 1
                 self._reset_parser()
+                return []
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.bad_packets += 1
                 continue
-            good = False
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    self.bad_packets += 1
-                    continue
-                good = True
-                self.received += 1
-                m._quadsil_addr = addr  # who to answer
-                out.append(m)
-            if good:
-                self.clients[addr] = now
-                self.last_rx_wall = now
+            self.received += 1
+            m._quadsil_addr = addr  # who to answer
+            out.append(m)
+        if out:
+            self.clients[addr] = now
+            self.last_rx_wall = now
         return out
 
-    def _keep_wanted(self, data: bytes) -> bytes:
-        """Drop whole frames whose message id is not wanted, before the (costly) decode; keep
-        the latest raw frame of each dropped id for `decode_latest`. A datagram that does not
-        split into whole frames goes to the full parser untouched (it counts the damage)."""
-        frames_ = split_frames(data)
-        if frames_ is None:
-            return data
-        keep = [f for mid, f in frames_ if mid in self.wanted]  # type: ignore[operator]
+    def send_fast(self, codec: MessageCodec, *wire_values) -> None:
+        """Send one message packed by quadsil.hilcodec (wire-order values), with this link's
+        sequence number and ids, as pymavlink's `<msg>_send` would; signed links use pymavlink."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            mav.send(codec.cls(*codec.fields_from_wire(wire_values)))
+            return
+        mav.file.write(codec.pack(mav.seq, mav.srcSystem, mav.srcComponent, *wire_values))
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+
+    def _keep_wanted(self, frames_: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+        """The frames whose message id is wanted, dropping the rest before the (costly)
+        decode; the latest raw frame of each dropped id is kept for `decode_latest`."""
+        wanted = self.wanted
+        keep = []
         for mid, f in frames_:
-            if mid not in self.wanted:  # type: ignore[operator]
+            if mid in wanted:  # type: ignore[operator]
+                keep.append((mid, f))
+            else:
                 self.latest_raw[mid] = f
-        return b"".join(keep) if len(keep) != len(frames_) else data
+        return keep
 
     def decode_latest(self, msgid: int):
         """The latest frame of a message id that `wanted` filtered out, decoded (or None)."""
@@ -194,25 +229,3 @@ class UdpServerLink:
 
     def close(self) -> None:
         self.sock.close()
-
-
-def split_frames(data: bytes) -> list[tuple[int, bytes]] | None:
-    """A datagram as whole MAVLink frames [(msgid, frame bytes)], or None if it is not a
-    sequence of whole frames (then only the full parser can say what it is)."""
-    out = []
-    i, n = 0, len(data)
-    while i < n:
-        magic = data[i]
-        if magic == 0xFD and i + 10 <= n:  # MAVLink 2: 10-byte header, 2 CRC, 13 signature
-            size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-            msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-        elif magic == 0xFE and i + 6 <= n:  # MAVLink 1
-            size = 8 + data[i + 1]
-            msgid = data[i + 5]
-        else:
-            return None
-        if i + size > n:
-            return None
-        out.append((msgid, data[i : i + size]))
-        i += size
-    return out

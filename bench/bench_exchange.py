@@ -1,0 +1,157 @@
+"""CPU cost of one lockstep exchange, split by side, with no sockets and no wake-ups.
+
+    .venv/bin/python -m bench.bench_exchange [--steps 5000] [--zenoh] [--profile plant|autopilot]
+
+The real objects of both processes in one interpreter: simplant's `HilServer` (its encoder,
+datagram parser and plant step) and the autopilot built by `autopilot.cli.build()` (its plant
+link's frame filter and parser, estimator, flight logic, controller, actuator encoding). Each
+exchange: the plant encodes step k into one datagram, the autopilot parses it and answers, the
+plant parses the answer and integrates. What is left of a real lockstep exchange is the two
+`sendto`s and the two wake-ups (docs/timing.md). A benchmark outside the three packages, so it
+may import both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import statistics
+import socket
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from autopilot import cli as ap_cli
+from simplant.hil import HilConfig, HilServer
+from simplant.plant import Plant
+
+HOVER_PARAMS = '[estimator]\nname = "ekf"\n\n[flight]\nautostart_trajectory = "hover"\n'
+
+
+class _Capture:
+    """Stands in for the autopilot plant link's socket fan-out: keeps what it would send."""
+
+    def __init__(self) -> None:
+        self.out: list[bytes] = []
+        self.t_write = 0.0
+
+    def write(self, data: bytes) -> None:
+        self.t_write = time.thread_time()
+        self.out.append(bytes(data))
+
+
+class _NoTransport:
+    listen = False
+    peer = ("127.0.0.1", 9)
+
+    def accept_peer(self, silent_s: float = 0.5) -> tuple[bool, bool]:
+        return True, False
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def build_pair(tmp: Path, zenoh: bool, rate_hz: float = 500.0):
+    params = tmp / "hover.toml"
+    params.write_text(HOVER_PARAMS)
+    argv = ["--plant", f"udpout:127.0.0.1:{_free_udp_port()}", "--gcs", "none", "--api", "none",
+            "--rate", f"{rate_hz:g}", "--params", str(params)]  # fmt: skip
+    argv += ["--zenoh-listen", f"tcp/127.0.0.1:{_free_udp_port()}"] if zenoh else ["--no-zenoh"]
+    ap, _ = ap_cli.build(ap_cli.parse_args(argv))
+    cap = _Capture()
+    ap.plant.mav.file = cap
+    plant = Plant.from_files(scenario="hover", seed=1)
+    srv = HilServer(plant, HilConfig(link="udpin:127.0.0.1:0", rate_hz=rate_hz))
+    srv.transport = _NoTransport()  # type: ignore[assignment]
+    return srv, ap, cap
+
+
+def autopilot_receive(ap, data: bytes) -> None:
+    """What `Autopilot.run` does with one plant datagram (UdpServerLink.recv_all's parse)."""
+    link = ap.plant
+    for m in link.parse_datagram(data, ("127.0.0.1", 9)):
+        ap.on_plant_message(m)
+
+
+def run(steps: int, zenoh: bool, profile: str | None = None) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as d:
+        srv, ap, cap = build_pair(Path(d), zenoh)
+        prof = cProfile.Profile() if profile else None
+        plant_s: list[float] = []
+        ap_s: list[float] = []
+        ap_crit_s: list[float] = []
+        pc = time.thread_time  # CPU time of this thread: robust to a loaded machine
+        try:
+            for k in range(steps):
+                t0 = pc()
+                if prof and profile == "plant":
+                    prof.enable()
+                data = b"".join(srv._encode(k))
+                if prof:
+                    prof.disable()
+                t1 = pc()
+                if prof and profile == "autopilot":
+                    prof.enable()
+                autopilot_receive(ap, data)
+                if prof:
+                    prof.disable()
+                t2 = pc()
+                if prof and profile == "plant":
+                    prof.enable()
+                answer = b"".join(cap.out)
+                cap.out.clear()
+                a = srv._handle_datagram(answer, srv.time_usec(k))
+                if a is None:
+                    raise RuntimeError(f"step {k}: no controls in the answer")
+                srv._advance(a.inputs, a.armed)
+                if prof:
+                    prof.disable()
+                t3 = pc()
+                plant_s.append((t1 - t0) + (t3 - t2))
+                ap_s.append(t2 - t1)
+                ap_crit_s.append(cap.t_write - t1)
+        finally:
+            ap.close()
+        z = srv.state.position_m[2]
+        if prof:
+            pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+    # Medians of the per-step CPU times (this thread's): robust to a loaded machine, where
+    # means pick up preemption and cache thrash from other processes.
+    return {
+        "steps": steps,
+        "plant_us": statistics.median(plant_s) * 1e6,
+        "autopilot_us": statistics.median(ap_s) * 1e6,
+        "autopilot_to_send_us": statistics.median(ap_crit_s) * 1e6,
+        "plant_mean_us": statistics.fmean(plant_s) * 1e6,
+        "autopilot_mean_us": statistics.fmean(ap_s) * 1e6,
+        "final_height_m": z,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--zenoh", action="store_true", help="telemetry session on (default off)")
+    p.add_argument("--profile", choices=("plant", "autopilot"))
+    a = p.parse_args(argv)
+    r = run(a.steps, a.zenoh, a.profile)
+    serial = r["plant_us"] + r["autopilot_to_send_us"]
+    print(
+        f"exchange CPU per step (no sockets, medians): plant {r['plant_us']:.1f} us, autopilot "
+        f"{r['autopilot_us']:.1f} us of which {r['autopilot_to_send_us']:.1f} us before its "
+        f"send; serial path {serial:.1f} us -> at most {2000.0 / serial:.1f}x real time at "
+        f"500 Hz before syscalls and wake-ups; height after {a.steps} steps "
+        f"{r['final_height_m']:.3f} m"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
