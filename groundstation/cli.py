@@ -380,6 +380,65 @@ def _follow(lk: VehicleLink, done_mode: str) -> None:
     out.print("trajectory done")
 
 
+@app.command()
+def formation(
+    ctx: typer.Context,
+    shape: Annotated[str, typer.Argument(help="paper, circle, helix, figure8, hover")],
+    vehicles: Annotated[int, typer.Option(help="sysids 1..N", min=1, max=254)] = 3,
+    spacing: Annotated[float, typer.Option(help="distance between slots, m")] = 3.0,
+    layout: Annotated[str, typer.Option(help="line (along east) or grid")] = "line",
+    offsets: Annotated[
+        Path | None,
+        typer.Option(help="file of slots, 'north east [up]' m per vehicle (instead of --layout)"),
+    ] = None,
+    alt: Annotated[float, typer.Option(help="formation height above vehicle 1's home, m")] = 3.0,
+    size: Annotated[float | None, typer.Option(help="radius or width, m")] = None,
+    rate: Annotated[float | None, typer.Option(help="angular rate, rad/s")] = None,
+    duration: Annotated[float | None, typer.Option(help="duration, s")] = None,
+    arm_wait: Annotated[float, typer.Option(help="retry a rejected arm for S seconds")] = 30.0,
+    wait: Annotated[bool, typer.Option(help="follow every vehicle until done")] = False,
+) -> None:
+    """Fly SHAPE with N vehicles at once, each about its own slot (the same trajectory, offset).
+
+    Every vehicle (sysids 1..N on the one GCS port) must be there: a missing one, or one that
+    cannot arm, fails the whole command (vehicles armed by it are disarmed). Disarmed vehicles
+    are armed, those on the ground take off to their slot's height; then the trajectory
+    (MAV_CMD_USER_1) goes to all of them back to back, so they start together. Slots: a line
+    along east centred on vehicle 1's home, a grid, or --offsets FILE (X north, Y east, Z up,
+    metres).
+    """
+    from groundstation import formation as fm
+
+    o = _opts(ctx)
+    try:
+        req = fm.FormationRequest(
+            shape, vehicles, fm.offsets_for(layout, vehicles, spacing, offsets), alt,
+            size, rate, duration, arm_wait,
+        )  # fmt: skip
+        req.validate()
+    except GsError as e:
+        raise fail(e) from None
+    fleet = None
+    try:
+        fleet = fm.FleetLink(o.link, o.timeout, fallback=False, signing_key=o.signing_key)
+        st = fm.start(fleet, req, out.print)
+        for s, org in st.origins.items():
+            out.print(f"vehicle {s}: {shape} about N {org[0]:+.2f} E {org[1]:+.2f} U {org[2]:.2f}")
+        out.print(f"formation {shape} started ({vehicles} vehicles, ACKs within "
+                  f"{st.ack_spread_s * 1000:.0f} ms)")  # fmt: skip
+        if wait:
+            fm.follow(fleet, req.sysids, max(600.0, o.timeout))
+            out.print("formation done")
+    except GsError as e:
+        raise fail(e) from None
+    except KeyboardInterrupt:
+        err.print("gs: interrupted")
+        raise typer.Exit(130) from None
+    finally:
+        if fleet is not None:
+            fleet.close()
+
+
 # --- missions ----------------------------------------------------------------------------
 @mission_app.command("upload")
 def mission_upload(
@@ -551,13 +610,27 @@ def watch(
     ctx: typer.Context,
     duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     hz: Annotated[float, typer.Option(help="screen refresh rate")] = 4.0,
+    vehicles: Annotated[
+        int,
+        typer.Option(
+            help="connect to the zenoh ports of N vehicles, 7447+i (gs sitl --vehicles N), "
+            "unless --zenoh-connect is given",
+            min=1,
+            max=64,
+        ),
+    ] = 1,
 ) -> None:
-    """Live view of the zenoh telemetry: tracking, errors, inputs vs limits, observers, timing."""
+    """Live view of the zenoh telemetry: tracking, errors, inputs vs limits, observers, timing.
+
+    Shows every vehicle it hears (a row per sysid; one vehicle: the full view); the global
+    --sysid selects one.
+    """
     from groundstation.watch import run_watch
 
     o = _opts(ctx)
+    picked = ctx.parent is not None and ctx.parent.get_parameter_source("sysid").name != "DEFAULT"
     try:
-        run_watch(o, duration, hz, out)
+        run_watch(o, duration, hz, out, all_vehicles=not picked, vehicles=vehicles)
     except GsError as e:
         raise fail(e) from None
 
@@ -606,6 +679,15 @@ def sitl(
     zenoh_port: Annotated[int, typer.Option(help="autopilot's zenoh TCP port")] = 7447,
     log_dir: Annotated[Path, typer.Option(help="child process logs")] = Path("runs/sitl"),
     duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
+    vehicles: Annotated[
+        int,
+        typer.Option(
+            help="N simplant + autopilot pairs: vehicle i gets every port + i, sysid + i, "
+            "logs in LOG_DIR/i (PX4 SITL's instance layout); all send to --gcs-port",
+            min=1,
+            max=64,
+        ),
+    ] = 1,
 ) -> None:
     """Start simplant + autopilot (the SIL stack) and keep them running.
 
@@ -631,7 +713,12 @@ def sitl(
         log_dir=log_dir,
     )
     try:
-        run_sitl(cfg, o.timeout if o.timeout != 10.0 else 60.0, duration, out)
+        if vehicles > 1:
+            from groundstation.sitl import run_fleet
+
+            run_fleet(cfg, vehicles, o.timeout if o.timeout != 10.0 else 120.0, duration, out)
+        else:
+            run_sitl(cfg, o.timeout if o.timeout != 10.0 else 60.0, duration, out)
     except GsError as e:
         raise fail(e) from None
 

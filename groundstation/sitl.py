@@ -5,6 +5,13 @@ The children are separate programs found on this Python (`python -m simplant`,
 `python -m autopilot`); gs never imports them. Their output goes to log files. Each child
 runs in its own session, so gs decides the shutdown order: autopilot first (SIGINT, then
 SIGKILL after a bounded wait), then the plant.
+
+Several vehicles (`gs sitl --vehicles N`, `Fleet`): N such pairs with PX4 SITL's instance
+offsets (`SitlConfig.instance(i)`): plant port, API port, the autopilot's own GCS and API
+ports and zenoh port + i, sysid + i, seed + i, logs in <log-dir>/<i>/; every autopilot sends
+its GCS traffic to the one port (14550), as PX4's instances do. Every plant starts at home
+(the scenario's initial position): each pair is its own simulated world, so the vehicles
+cannot touch; a formation puts them apart with the trajectory's origin (`gs formation`).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from quadsil import wire
@@ -54,6 +61,26 @@ class SitlConfig:
     @property
     def zenoh_endpoint(self) -> str:
         return f"tcp/127.0.0.1:{self.zenoh_port}"
+
+    def instance(self, i: int) -> SitlConfig:
+        """Vehicle i (0-based) of a fleet: every port and the sysid + i (PX4 SITL's layout),
+        the same GCS port for all, its own seed and log folder <log-dir>/<i>/."""
+
+        def plus(v: int | None) -> int | None:
+            return None if v is None else v + i
+
+        return replace(
+            self,
+            sysid=self.sysid + i,
+            plant_port=self.plant_port + i,
+            api_port=plus(self.api_port),
+            gcs_bind_port=plus(self.gcs_bind_port),
+            # the autopilot's API bind defaults to 14580 without --instance: spread it too
+            api_bind_port=(self.api_bind_port or 14580) + i if self.api_port else None,
+            zenoh_port=self.zenoh_port + i,
+            seed=(self.seed or 0) + i,
+            log_dir=self.log_dir / str(i),
+        )
 
     def simplant_args(self) -> list[str]:
         a = ["-m", "simplant", "--link", f"udpin:127.0.0.1:{self.plant_port}"]
@@ -208,3 +235,148 @@ class Sitl:
             out["api (MAVSDK)"] = f"udpin:127.0.0.1:{c.api_port}"
         out["logs"] = str(c.log_dir)
         return out
+
+
+class Fleet:
+    """N `Sitl` stacks (`SitlConfig.instance(i)`); a context manager that stops them all."""
+
+    def __init__(self, cfg: SitlConfig, vehicles: int) -> None:
+        if vehicles < 1:
+            raise ValueError("a fleet has at least one vehicle")
+        self.cfg = cfg
+        self.stacks = [Sitl(cfg.instance(i)) for i in range(vehicles)]
+
+    @property
+    def sysids(self) -> list[int]:
+        return [s.cfg.sysid for s in self.stacks]
+
+    @property
+    def zenoh_endpoints(self) -> list[str]:
+        return [s.cfg.zenoh_endpoint for s in self.stacks]
+
+    def start(self) -> Fleet:
+        try:
+            for s in self.stacks:
+                s.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def dead(self) -> tuple[int, Child] | None:
+        for s in self.stacks:
+            c = s.dead()
+            if c is not None:
+                return s.cfg.sysid, c
+        return None
+
+    def stop(self) -> dict[int, dict[str, int]]:
+        """Every autopilot first (so none is left without its plant mid-step), then plants."""
+        codes: dict[int, dict[str, int]] = {s.cfg.sysid: {} for s in self.stacks}
+        for stack in self.stacks:
+            for c in [c for c in stack.children if c.name == "autopilot"]:
+                codes[stack.cfg.sysid][c.name] = c.stop()
+        for stack in self.stacks:
+            codes[stack.cfg.sysid].update(stack.stop())
+        return codes
+
+    def __enter__(self) -> Fleet:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def watch_command(self) -> str:
+        eps = " ".join(f"--zenoh-connect {e}" for e in self.zenoh_endpoints)
+        return f"gs {eps} watch"
+
+    def rows(self) -> list[dict[str, str]]:
+        """The endpoints of each vehicle, one dict a vehicle (the printed table)."""
+        out = []
+        for s in self.stacks:
+            c = s.cfg
+            out.append({
+                "sysid": str(c.sysid),
+                "plant udp": str(c.plant_port),
+                "vehicle gcs (udpout)": str(c.vehicle_gcs_port),
+                "api (udpin)": "-" if c.api_port is None else str(c.api_port),
+                "zenoh": c.zenoh_endpoint,
+                "logs": str(c.log_dir),
+            })  # fmt: skip
+        return out
+
+
+def wait_fleet_ready(fleet: Fleet, timeout_s: float) -> None:
+    """Every vehicle's heartbeat on the one GCS port, then each estimator healthy (zenoh);
+    a dead child fails at once with its log's tail."""
+    from groundstation.demo import wait_healthy
+    from groundstation.formation import FleetLink
+    from groundstation.link import GsError, NoVehicle
+
+    def check_dead() -> None:
+        d = fleet.dead()
+        if d is not None:
+            sysid, c = d
+            raise GsError(f"vehicle {sysid}: {c.name} exited with {c.p.returncode}:\n{c.tail()}")
+
+    end = time.monotonic() + timeout_s
+    lk = FleetLink(fleet.cfg.gcs_listen_url, timeout_s, fallback=False, quiet=True)
+    try:
+        while time.monotonic() < end:
+            check_dead()
+            missing = lk.wait_vehicles(fleet.sysids, min(0.5, end - time.monotonic()))
+            if not missing:
+                break
+        else:
+            raise NoVehicle(
+                f"no heartbeat from vehicle(s) {missing} within {timeout_s:g} s "
+                f"on {fleet.cfg.gcs_listen_url}"
+            )
+    finally:
+        lk.close()
+    for s in fleet.stacks:
+        check_dead()
+        wait_healthy(s.cfg, max(1.0, end - time.monotonic()))
+
+
+def run_fleet(cfg: SitlConfig, vehicles: int, ready_timeout_s: float,
+              duration_s: float | None, console) -> dict[int, dict[str, int]]:  # fmt: skip
+    """`gs sitl --vehicles N`: start, wait until all are ready, print the table, run until
+    Ctrl-C / SIGTERM / duration_s, stop all."""
+    import math
+
+    from rich.table import Table
+
+    from groundstation.link import GsError
+    from groundstation.watch import sigterm_as_interrupt
+
+    with Fleet(cfg, vehicles) as fleet:
+        console.print(
+            f"starting {vehicles} x simplant + autopilot "
+            f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}/<i>"
+        )
+        wait_fleet_ready(fleet, ready_timeout_s)
+        rows = fleet.rows()
+        t = Table(title=f"SIL fleet ready: {vehicles} vehicles, GCS traffic to "
+                  f"{cfg.gcs_listen_url} (gs --link)")  # fmt: skip
+        for k in rows[0]:
+            t.add_column(k)
+        for r in rows:
+            t.add_row(*r.values())
+        console.print(t)
+        console.print(f"watch all: {fleet.watch_command()}")
+        console.print("Ctrl-C stops every process.")
+        end = math.inf if duration_s is None else time.monotonic() + duration_s
+        try:
+            with sigterm_as_interrupt():
+                while time.monotonic() < end:
+                    d = fleet.dead()
+                    if d is not None:
+                        raise GsError(f"vehicle {d[0]}: {d[1].name} exited with "
+                                      f"{d[1].p.returncode}:\n{d[1].tail()}")  # fmt: skip
+                    time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        codes = fleet.stop()
+    console.print(f"stopped: {codes}")
+    return codes

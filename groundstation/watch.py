@@ -23,7 +23,7 @@ from quadsil import wire
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
+def sigterm_as_interrupt():
     """SIGTERM ends the loop like Ctrl-C does, so files are closed cleanly."""
 
     def handler(signum, frame):
@@ -40,9 +40,12 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def _subscriber(opts, callback=None) -> TelemetrySubscriber:
+def _subscriber(opts, callback=None, sysid=None, connect=None) -> TelemetrySubscriber:
+    """sysid "*": every vehicle's keys (quadsil/*/**)."""
+    sysid = opts.sysid if sysid is None else sysid
+    connect = opts.zenoh_connect if connect is None else connect
     try:
-        return TelemetrySubscriber(opts.sysid, opts.zenoh_config, opts.zenoh_connect, callback)
+        return TelemetrySubscriber(sysid, opts.zenoh_config, connect, callback)
     except Exception as e:  # zenoh raises its own ZError types
         raise GsError(f"cannot open zenoh session: {e}") from None
 
@@ -62,7 +65,7 @@ def run_record(
         if console is not None:
             console.print(f"recording to {rec.tlog_path} and {rec.jsonl_path} (Ctrl-C stops)")
         end = math.inf if duration_s is None else time.monotonic() + duration_s
-        with _sigterm_as_interrupt(), contextlib.suppress(KeyboardInterrupt):
+        with sigterm_as_interrupt(), contextlib.suppress(KeyboardInterrupt):
             while time.monotonic() < end:
                 lk.drain(min(0.5, end - time.monotonic()))
     finally:
@@ -145,50 +148,138 @@ def render(latest: dict[str, dict], rates: dict[str, float]) -> Group:
     return Group(head, t, u, o, tm, rt)
 
 
-def run_watch(opts, duration_s: float | None, hz: float, console: Console) -> int:
-    """Refresh at `hz` until duration_s or Ctrl-C. Returns the number of samples seen."""
-    sub = _subscriber(opts)
-    latest: dict[str, dict] = {}
-    counts: dict[str, int] = {}
-    rates: dict[str, float] = {}
+# --- several vehicles --------------------------------------------------------------------
+Latest = dict[int, dict[str, dict]]  # sysid -> topic -> the newest payload
+
+
+def split_key(key: str) -> tuple[int, str] | None:
+    """'quadsil/<sysid>/<topic>' -> (sysid, topic); None for any other key."""
+    parts = key.split("/")
+    if len(parts) != 3 or parts[0] != wire.ZENOH_PREFIX or not parts[1].isdigit():
+        return None
+    return int(parts[1]), parts[2]
+
+
+def fleet_row(sysid: int, latest: dict[str, dict]) -> list[str]:
+    """One vehicle's row of the fleet table (see FLEET_COLUMNS)."""
+    st = latest.get("state", {})
+    ref = latest.get("reference", {})
+    sts = latest.get("status", {})
+    ctl = latest.get("control", {})
+    tim = latest.get("timing", {})
+    # the reference's `source` is the mode that produced it: the mode column says it
+    pos = (st.get("estimate") or {}).get("position_m")
+    rpos = ref.get("position_m")
+    err = None
+    if pos and rpos and None not in pos and None not in rpos:
+        err = math.dist(pos, rpos)
+    ua = ctl.get("u_applied") or [None]
+    health = "-" if "estimator_healthy" not in sts else "ok" if sts["estimator_healthy"] else "BAD"
+    return [
+        str(sysid),
+        _f(st.get("t_s"), 2),
+        str(sts.get("mode", "?")),
+        "ARMED" if sts.get("armed") else "disarmed",
+        health,
+        _f(pos, 1),
+        _f(err, 3),
+        _f(ua[0], 2),
+        str(tim.get("late_iterations", "-")),
+    ]
+
+
+FLEET_COLUMNS = ("sysid", "t s", "mode", "armed", "est.", "position x y z m", "|e| m", "u1 N",
+                 "late")  # fmt: skip
+
+
+def render_fleet(latest: Latest, rates: dict[int, float]) -> Group:
+    """Every vehicle heard, one row per sysid (sorted), and its sample rate."""
+    t = Table(title=f"{len(latest)} vehicles (ENU, each in its own local frame)")
+    for c in (*FLEET_COLUMNS, "msg/s"):
+        t.add_column(c, justify="right")
+    for sysid in sorted(latest):
+        t.add_row(*fleet_row(sysid, latest[sysid]), f"{rates.get(sysid, 0.0):.0f}")
+    return Group(t)
+
+
+def render_any(latest: Latest, rates: dict[int, dict[str, float]]) -> Group:
+    """One vehicle: the full view (with its sysid); several: the fleet table."""
+    if len(latest) == 1:
+        ((sysid, one),) = latest.items()
+        return Group(Text(f"vehicle {sysid}", style="bold"), render(one, rates.get(sysid, {})))
+    return render_fleet(latest, {s: sum(r.values()) for s, r in rates.items()})
+
+
+def watch_endpoints(opts, vehicles: int) -> list[str]:
+    """--zenoh-connect as given; else the N autopilots' default ports 7447 + i."""
+    if opts.zenoh_connect or opts.zenoh_config or vehicles <= 1:
+        return list(opts.zenoh_connect)
+    host, port = wire.ZENOH_ENDPOINT.rsplit(":", 1)
+    return [f"{host}:{int(port) + i}" for i in range(vehicles)]
+
+
+def run_watch(
+    opts,
+    duration_s: float | None,
+    hz: float,
+    console: Console,
+    all_vehicles: bool = False,
+    vehicles: int = 1,
+) -> int:
+    """Refresh at `hz` until duration_s or Ctrl-C. Returns the number of samples seen.
+    all_vehicles: every sysid heard (else only opts.sysid)."""
+    which = "*" if all_vehicles else str(opts.sysid)
+    sub = _subscriber(opts, sysid=which, connect=watch_endpoints(opts, vehicles))
+    latest: Latest = {}
+    counts: dict[int, dict[str, int]] = {}
+    rates: dict[int, dict[str, float]] = {}
     total = 0
+
+    def put(key: str, doc: dict) -> bool:
+        k = split_key(key)
+        if k is None:
+            return False
+        latest.setdefault(k[0], {})[k[1]] = doc
+        return True
+
     try:
         t0 = time.monotonic()
         end = math.inf if duration_s is None else t0 + duration_s
         # Whatever exists already (the autopilot's queryable), so the first screen is full.
         with contextlib.suppress(Exception):
-            for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{opts.sysid}/*", 1.0):
-                latest[key.rsplit("/", 1)[-1]] = doc
+            for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{which}/*", 1.0):
+                put(key, doc)
         if not latest:
             first = sub.get(min(opts.timeout, max(0.1, end - time.monotonic())))
-            if first is None:
+            if first is None or not put(*first):
+                who = "any vehicle" if all_vehicles else f"sysid {opts.sysid}"
                 raise GsError(
-                    f"no telemetry on zenoh for sysid {opts.sysid} within {opts.timeout:g} s "
+                    f"no telemetry on zenoh for {who} within {opts.timeout:g} s "
                     "(autopilot running? --zenoh-connect?)"
                 )
-            latest[first[0].rsplit("/", 1)[-1]] = first[1]
         with (
-            _sigterm_as_interrupt(),
+            sigterm_as_interrupt(),
             contextlib.suppress(KeyboardInterrupt),
-            Live(render(latest, rates), console=console, refresh_per_second=hz) as live,
+            Live(render_any(latest, rates), console=console, refresh_per_second=hz) as live,
         ):
             win0 = time.monotonic()
             while time.monotonic() < end:
                 frame_end = min(end, time.monotonic() + 1.0 / hz)
                 while True:
                     item = sub.get(max(0.0, min(0.05, frame_end - time.monotonic())))
-                    if item is not None:
-                        topic = item[0].rsplit("/", 1)[-1]
-                        latest[topic] = item[1]
-                        counts[topic] = counts.get(topic, 0) + 1
+                    if item is not None and put(*item):
+                        sysid, topic = split_key(item[0])  # type: ignore[misc]
+                        c = counts.setdefault(sysid, {})
+                        c[topic] = c.get(topic, 0) + 1
                         total += 1
                     if time.monotonic() >= frame_end:
                         break
                 now = time.monotonic()
                 if now - win0 >= 1.0:
-                    rates = {k: v / (now - win0) for k, v in counts.items()}
+                    rates = {s: {k: v / (now - win0) for k, v in c.items()}
+                             for s, c in counts.items()}  # fmt: skip
                     counts, win0 = {}, now
-                live.update(render(latest, rates))
+                live.update(render_any(latest, rates))
     finally:
         sub.close()
     return total
