@@ -132,7 +132,7 @@ class Autopilot:
     _reference: Any = None
     _last_gps: Any = None
     _last_setpoint_wall: float | None = None
-    _last_setpoint_warning: float = 0.0
+    _setpoint_warnings: dict[str, float] = field(default_factory=dict)
     _offboard_lost_wall: float | None = None
     _recent_commands: dict[tuple[int, int, int], tuple[list[float], int, float]] = field(
         default_factory=dict
@@ -438,6 +438,9 @@ class Autopilot:
             self._on_command(ep, msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._on_setpoint(ep, msg)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            if msg.target_system in (0, self.sysid):  # not supported: refused, and said so
+                self._refuse_setpoint(ep, "GLOBAL_INT unsupported")
         elif kind == "HEARTBEAT":
             if msg.type == 6:  # MAV_TYPE_GCS
                 self.last_gcs_heartbeat_wall = time.monotonic()
@@ -462,15 +465,19 @@ class Autopilot:
             st.euler_rad[2],
         )
         if isinstance(sp, str):
-            self.counters.rejected_setpoints += 1
-            now = time.monotonic()
-            if now - self._last_setpoint_warning > 2.0:  # one warning, not one per message
-                self._last_setpoint_warning = now
-                ep.statustext(4, f"Offboard setpoint refused: {sp}")
+            self._refuse_setpoint(ep, sp)
             return
         self.counters.setpoints += 1
         self._last_setpoint_wall = time.monotonic()
         self.flight.offboard_setpoint(sp)
+
+    def _refuse_setpoint(self, ep: GcsEndpoint, why: str) -> None:
+        self.counters.rejected_setpoints += 1
+        now = time.monotonic()
+        key = why.split(":")[0]  # the kind of refusal, without the values
+        if now - self._setpoint_warnings.get(key, -math.inf) > 2.0:  # not one per message
+            self._setpoint_warnings[key] = now
+            ep.statustext(4, f"Offboard setpoint refused: {why}")
 
     def offboard_alive(self, now_wall: float | None = None) -> bool:
         now = time.monotonic() if now_wall is None else now_wall
@@ -576,8 +583,11 @@ class Autopilot:
                     fl.events.append(Event(4, "Offboard stream still lost: landing"))
 
     def _on_command(self, ep: GcsEndpoint, msg) -> None:
-        if msg.target_system not in (0, self.sysid):
-            return
+        if msg.target_system not in (0, self.sysid) or msg.target_component not in (
+            0,
+            ep.mav.srcComponent,
+        ):
+            return  # another vehicle's, or another component's of ours (a camera, a gimbal)
         self.counters.commands += 1
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
@@ -651,8 +661,10 @@ class Autopilot:
         # PX4: at least MIS_TAKEOFF_ALT above home (set at arming), or above here if no home.
         ground_z = self.home.position_m[2] if self.home else self.estimator.state().position_m[2]
         floor = ground_z + self.flight.params.takeoff_alt_m
-        if not math.isfinite(alt_amsl):
+        if math.isnan(alt_amsl):  # MAVLink: NaN is "the default"; infinity is never meant
             return self._result(self.flight.takeoff(floor))
+        if math.isinf(alt_amsl):
+            return MAV_RESULT_DENIED, f"Takeoff denied: altitude {alt_amsl} m"
         origin = self.estimator.origin
         if origin is None:
             return MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: no home altitude yet"
@@ -707,6 +719,14 @@ class Autopilot:
         target = frames.ned_to_enu((n, e, d))
         if not self._inside_fence(target):
             return MAV_RESULT_DENIED, "Reposition denied: outside the geofence"
+        ground_z = self.home.position_m[2] if self.home is not None else 0.0
+        if target[2] - ground_z < self.params.mission.min_alt_m:
+            return MAV_RESULT_DENIED, (
+                f"Reposition denied: {target[2] - ground_z:.1f} m above home"
+                f" < {self.params.mission.min_alt_m:g} m"
+            )
+        if math.isinf(p[3]):
+            return MAV_RESULT_DENIED, f"Reposition denied: yaw {p[3]}"
         yaw = None
         if math.isfinite(p[3]):
             yaw = frames.euler_ned_to_internal((0.0, 0.0, p[3]))[2]  # param4: yaw, rad (PX4)
@@ -715,16 +735,19 @@ class Autopilot:
     def _cmd_message_interval(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         if not (math.isfinite(p[0]) and math.isfinite(p[1])):
             return MAV_RESULT_DENIED, "Message interval denied: non-finite"
+        why = interval_problem(p[1])
+        if why:
+            return MAV_RESULT_DENIED, f"Message interval denied: {why}"
         if ep.set_interval(int(p[0]), p[1]):
             return MAV_RESULT_ACCEPTED, ""
         return MAV_RESULT_DENIED, f"Message interval denied: message {int(p[0])} not streamed"
 
     def _cmd_request_message(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         if not math.isfinite(p[0]):
-            return MAV_RESULT_DENIED, ""
+            return MAV_RESULT_DENIED, f"Request denied: message id {p[0]}"
         if ep.request(int(p[0]), self.snapshot()):
             return MAV_RESULT_ACCEPTED, ""
-        return MAV_RESULT_DENIED, ""
+        return MAV_RESULT_DENIED, f"Request denied: message {int(p[0])} not available"
 
     def _cmd_capabilities(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         ep.request(streams.MSG_IDS["AUTOPILOT_VERSION"], self.snapshot())
@@ -774,8 +797,14 @@ class Autopilot:
         except ValueError as e:
             return MAV_RESULT_DENIED, f"Trajectory denied: {e}"
         origin = tuple(p[4:7])
+        if any(math.isinf(v) for v in origin):  # NaN: start where the reference is
+            return MAV_RESULT_DENIED, f"Trajectory denied: origin {origin}"
+
+        def check(traj: Any) -> str | None:
+            return trajectory_problem(traj, self._inside_fence)
+
         return self._result(
-            self.flight.start_trajectory(name, origin_enu=_neu_to_enu(origin), **kw)
+            self.flight.start_trajectory(name, origin_enu=_neu_to_enu(origin), check=check, **kw)
         )
 
     # --- home, fence ----------------------------------------------------------------------
@@ -841,6 +870,53 @@ def trajectory_request(p: list[float]) -> tuple[str, dict[str, float]]:
     if kw.get("duration_s", 0.0) > 3600.0:
         raise ValueError("duration_s above one hour")
     return name, kw
+
+
+# SET_MESSAGE_INTERVAL: the fastest stream asked for (the QS_SR_*_HZ parameters' limit).
+MAX_STREAM_HZ = 500.0
+# MAV_CMD_USER_1: the trajectory is checked at this many evenly spaced times before it flies,
+# against the geofence and the offboard setpoint bounds (absurd, not merely fast).
+TRAJ_CHECK_SAMPLES = 1000
+TRAJ_MAX_SPEED_MPS = offboard.MAX_ABS_VELOCITY_MPS
+TRAJ_MAX_ACCEL_MPS2 = offboard.MAX_ABS_ACCEL_MPS2
+
+
+def interval_problem(interval_us: float) -> str | None:
+    """Why a SET_MESSAGE_INTERVAL interval (us; -1 off, 0 default) is refused, or None."""
+    if not math.isfinite(interval_us):
+        return f"interval {interval_us} us"
+    if interval_us < 0 and interval_us != -1:
+        return f"{interval_us:g} us (-1 off, 0 default)"
+    if 0 < interval_us < 1e6 / MAX_STREAM_HZ:
+        return f"faster than {MAX_STREAM_HZ:g} Hz: {interval_us:g} us"
+    return None
+
+
+def trajectory_problem(
+    traj: Any,
+    inside: Callable[[tuple[float, float, float]], bool],
+    samples: int = TRAJ_CHECK_SAMPLES,
+) -> str | None:
+    """Why a trajectory (local ENU) must not be flown, or None: a sample not finite, outside
+    the fence (`inside`), or faster / harder than the offboard bounds. Sampled evenly over its
+    first hour, and at its end (where a long blend to a far origin arrives)."""
+    d = traj.duration_s
+    if math.isnan(d) or d < 0:
+        return f"duration {d}"
+    horizon = min(d, 3600.0)
+    times = [horizon * k / samples for k in range(samples + 1)]
+    for t in times + ([d] if math.isfinite(d) and d > horizon else []):
+        r = traj.sample(t)
+        if not all(math.isfinite(v) for v in (*r.position_m, *r.velocity_mps, *r.accel_mps2)):
+            return f"not finite at t = {t:.1f} s"
+        speed, accel = math.hypot(*r.velocity_mps), math.hypot(*r.accel_mps2)
+        if speed > TRAJ_MAX_SPEED_MPS:
+            return f"{speed:.3g} m/s > {TRAJ_MAX_SPEED_MPS:g} m/s at t = {t:.1f} s"
+        if accel > TRAJ_MAX_ACCEL_MPS2:
+            return f"{accel:.3g} m/s^2 > {TRAJ_MAX_ACCEL_MPS2:g} at t = {t:.1f} s"
+        if not inside(r.position_m):
+            return f"leaves the geofence at t = {t:.1f} s"
+    return None
 
 
 def _neu_to_enu(neu: tuple[float, ...]) -> tuple[float, float, float]:

@@ -179,6 +179,7 @@ class FlightLogic:
         name: str,
         absolute: bool = False,
         origin_enu: tuple[float, float, float] | None = None,
+        check: Callable[[TrajectoryLike], str | None] | None = None,
         **kw: Any,
     ) -> tuple[bool, str]:
         """Fly a library trajectory.
@@ -187,7 +188,8 @@ class FlightLogic:
         whose reference is xi_d(t) of the plant's time t).
         Otherwise its coordinates are offsets from `origin_enu` (m, local ENU); a NaN or missing
         component is chosen so the trajectory starts where the reference is now, and the
-        library's blend removes any remaining jump in velocity, acceleration and yaw."""
+        library's blend removes any remaining jump in velocity, acceleration and yaw.
+        `check(trajectory)` says why the built trajectory must not be flown (None: fly it)."""
         if self.make_trajectory is None:
             return False, "Trajectory denied: no trajectory library"
         if not self.armed or (self.landed_state == LANDED_ON_GROUND and not absolute):
@@ -204,6 +206,9 @@ class FlightLogic:
                 traj = BlendedStart(shifted, self._ref, self._blend_time(gap))
         except (KeyError, ValueError, TypeError) as e:
             return False, f"Trajectory denied: {e}"
+        why = check(traj) if check is not None else None
+        if why:
+            return False, f"Trajectory denied: {why}"
         # Absolute: its own time too (t = 0 at the plant's t = 0), as the paper's reference.
         t0 = 0.0 if absolute else self._t
         self._traj, self._traj_t0, self._traj_name = traj, t0, name

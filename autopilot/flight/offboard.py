@@ -61,19 +61,20 @@ def decode(
     if type_mask & FORCE_SET:
         return "force setpoints are not supported"
     groups = []
-    for bits, values, limit in (
-        (POS, pos_ned, MAX_ABS_POSITION_M),
-        (VEL, vel_ned, MAX_ABS_VELOCITY_MPS),
-        (ACC, acc_ned, MAX_ABS_ACCEL_MPS2),
+    for group, bits, values, limit in (
+        ("position", POS, pos_ned, MAX_ABS_POSITION_M),
+        ("velocity", VEL, vel_ned, MAX_ABS_VELOCITY_MPS),
+        ("acceleration", ACC, acc_ned, MAX_ABS_ACCEL_MPS2),
     ):
         used = type_mask & bits
         if used not in (0, bits):
             return "partially ignored x/y/z groups are not supported"
         if used == 0:
+            # the group named, so each kind of refusal is reported once (core rate-limits)
             if not all(math.isfinite(v) for v in values):
-                return "non-finite setpoint"
+                return f"non-finite {group}: {_show(values)}"
             if any(abs(v) > limit for v in values):
-                return f"setpoint beyond {limit:g}"
+                return f"{group} beyond {limit:g}: {_show(values)}"
             groups.append(tuple(float(v) for v in values))
         else:
             groups.append(None)
@@ -115,6 +116,10 @@ def decode(
             return "non-finite yaw rate"
         yaw_rate = -yaw_rate_ned  # about down -> about up
     return OffboardSetpoint(position, velocity, accel, yaw, yaw_rate)  # type: ignore[arg-type]
+
+
+def _show(v: Vec3) -> str:
+    return ", ".join(f"{x:.4g}" for x in v)
 
 
 class OffboardFollower:

@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 from autopilot.control.params import ControlParams
 from autopilot.mavlink.param_table import (
+    MAV_PARAM_TYPE_REAL32,
     TABLE,
     ParamDef,
     decode_value,
@@ -33,6 +34,7 @@ from quadsil.tomlconfig import ConfigError, from_dict, to_dict
 MAV_SEVERITY_ERROR = 3
 MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
+INTEGER_PARAM_TYPES = range(1, 9)  # MAV_PARAM_TYPE_UINT8 .. INT64
 
 ChangeCallback = Callable[[AutopilotParams, ControlParams, str], None]
 
@@ -281,8 +283,12 @@ class ParamServer:
             ep.statustext(MAV_SEVERITY_WARNING, f"param set: unknown {name!r}")
             return
         d = self.store.table[i]
-        value = decode_value(d, msg.param_value, msg.param_type)
-        ok, why = self.store.set(name, value, flying=self.flying())
+        if d.mav_type == MAV_PARAM_TYPE_REAL32 and msg.param_type in INTEGER_PARAM_TYPES:
+            # which reading was meant (bytewise, or a cast) cannot be known for a float
+            ok, why = False, f"{name}: REAL32, sent as integer type {msg.param_type}"
+        else:
+            value = decode_value(d, msg.param_value, msg.param_type)
+            ok, why = self.store.set(name, value, flying=self.flying())
         if not ok:
             self.refused += 1
             ep.statustext(MAV_SEVERITY_ERROR, why)

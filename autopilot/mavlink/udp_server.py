@@ -226,6 +226,7 @@ class UdpServerLink:
     def _reset_parser(self) -> None:
         self.mav.buf = bytearray()
         self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2  # the parser's idle state
 
     def close(self) -> None:
         self.sock.close()

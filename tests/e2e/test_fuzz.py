@@ -266,15 +266,11 @@ def test_fuzz_every_port_while_hovering(tmp_path) -> None:
                 t_after = time.monotonic()
                 time.sleep(1.0)
                 after, n_after = _hover_deviation(z, t_after, hover)
-                # the GCS link still answers
-                acks = []
-                for _ in range(3):  # a command may be lost in the flood's backlog: retry
-                    try:
-                        acks.append(gcs.command(512, 242, timeout=3.0))  # REQUEST_MESSAGE
-                        break
-                    except TimeoutError:
-                        continue
-                assert acks and acks[-1].result == 0, "the GCS link no longer answers commands"
+                # The GCS link still answers, the first time: no retry (a retry hid a partial
+                # frame left by the fuzz swallowing the next real command; test_hostile_values
+                # has the focused case).
+                ack = gcs.command(512, 242, timeout=3.0)  # REQUEST_MESSAGE HOME_POSITION
+                assert ack.result == 0, "the GCS link no longer answers commands"
             finally:
                 z.close()
             alive = {"simplant": plant.alive(), "autopilot": ap.alive()}
