@@ -42,6 +42,12 @@ def _parser() -> argparse.ArgumentParser:
         type=Path,
         help="MAVLink 2 signing on the GCS and API links: 32-byte key file, mode 600",
     )
+    p.add_argument(
+        "--plant-signing-key",
+        type=Path,
+        help="MAVLink 2 signing on the plant link too (simplant --signing-key): 32-byte key "
+        "file, mode 600; unsigned plant frames are then dropped",
+    )
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
     p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
     p.add_argument("--controller", choices=("ft", "pid", "smc"), help="overrides the params")
@@ -126,10 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         ap.close()
         print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
-        if args.signing_key is not None:
+        if args.signing_key is not None or args.plant_signing_key is not None:
             from quadsil import signing
 
-            sig = {g.link.name: signing.counts(g.link.mav) for g in ap.gcs}
+            links = [g.link for g in ap.gcs] if args.signing_key is not None else []
+            links += [ap.plant] if args.plant_signing_key is not None else []
+            sig = {lk.name: signing.counts(lk.mav) for lk in links}
             print(f"autopilot: signing {json.dumps(sig)}", flush=True)
         _report_timing(ap, args.timing_json)
     return 0
@@ -263,6 +271,11 @@ def build(args: argparse.Namespace):
         key = signing.load_key(args.signing_key)
         for i, g in enumerate(gcs):
             signing.apply(g.link.mav, key, link_id=i)
+    if args.plant_signing_key is not None:
+        from quadsil import signing
+
+        # Machine to machine: no unsigned exceptions (the GCS links allow HEARTBEAT).
+        signing.apply(plant.mav, signing.load_key(args.plant_signing_key), unsigned_ok=frozenset())
     tcfg = with_flags(params.telemetry, args.zenoh_config, args.zenoh_listen, args.zenoh_connect)
     telemetry = None if args.no_zenoh or not tcfg.enabled else Telemetry(args.sysid, tcfg)
     ap = Autopilot(

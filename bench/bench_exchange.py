@@ -17,8 +17,8 @@ import argparse
 import cProfile
 import os
 import pstats
-import statistics
 import socket
+import statistics
 import tempfile
 import time
 from pathlib import Path

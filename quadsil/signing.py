@@ -9,6 +9,7 @@ HEARTBEAT and RADIO_STATUS, which may stay unsigned, as in PX4.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import stat
 import time
@@ -49,15 +50,34 @@ def now_timestamp() -> int:
     return int((time.time() - _EPOCH_2015) * 1e5)
 
 
-def apply(mav, key: bytes, link_id: int = 0) -> None:
+def apply(mav, key: bytes, link_id: int = 0, unsigned_ok: frozenset[int] = UNSIGNED_OK) -> None:
     """Sign everything `mav` (a pymavlink MAVLink object) sends; accept only signed frames
-    (HEARTBEAT and RADIO_STATUS excepted)."""
+    (the message ids in `unsigned_ok` excepted: HEARTBEAT and RADIO_STATUS by default; the
+    plant link, machine to machine, passes an empty set)."""
     s = mav.signing
     s.secret_key = key
     s.link_id = link_id & 0xFF
     s.timestamp = max(s.timestamp, now_timestamp())
     s.sign_outgoing = True
-    s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_OK
+    s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in unsigned_ok
+
+
+def resign(frames: bytes, mav) -> bytes:
+    """Signed MAVLink 2 frames (one datagram) signed again with `mav`'s key, link id and next
+    timestamps: a re-sent datagram that the receiver would otherwise drop as a replay.
+    Signature = first 6 bytes of sha256(key + frame up to its CRC + link id + timestamp)."""
+    s = mav.signing
+    out = bytearray()
+    i = 0
+    while i < len(frames):
+        end = i + 12 + frames[i + 1]  # header 10 + payload + CRC 2
+        body = frames[i:end]
+        stamp = bytes([s.link_id]) + s.timestamp.to_bytes(8, "little")[:6]
+        s.timestamp += 1
+        sig = hashlib.sha256(s.secret_key + body + stamp).digest()[:6]
+        out += body + stamp + sig
+        i = end + 13
+    return bytes(out)
 
 
 def counts(mav) -> dict[str, int]:

@@ -2,7 +2,7 @@
 
     simplant --link udpin:127.0.0.1:4560 [--realtime] [--rate HZ] [--physics-rate HZ]
              [--vehicle FILE] [--scenario FILE] [--seed N] [--ideal] [--duration S]
-             [--lockstep-timeout S] [--spin-us US] [--log FILE]
+             [--lockstep-timeout S] [--spin-us US] [--log FILE] [--signing-key FILE]
 
 Prints one status line on start, the link counters as one JSON line at exit; SIGINT/SIGTERM
 stop it cleanly (exit 0). A bad vehicle/scenario file or option exits 2 with 'file: key:
@@ -75,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
         "faster with a core per process, wasteful without",
     )
     p.add_argument("--log", default=None, metavar="FILE", help="CSV of every step")
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing on the plant link (32-byte key file, mode 600; the autopilot's "
+        "--plant-signing-key): unsigned or forged frames are dropped and counted",
+    )
     return p
 
 
@@ -125,6 +132,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         spin_s=args.spin_us * 1e-6,
     )
     server = HilServer(plant, config)
+    if args.signing_key is not None:
+        from quadsil import signing
+
+        try:
+            server.enable_signing(signing.load_key(args.signing_key))
+        except signing.SigningKeyError as e:
+            return _fail(str(e))
     try:
         server.open()
     except (OSError, ValueError) as e:
@@ -149,6 +163,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         server.close()
     s = counters.summary()
+    if args.signing_key is not None:
+        from quadsil import signing
+
+        s["signing"] = signing.counts(server.parser.mav)
     t_s = server.time_usec(server.k) * 1e-6
     print(
         f"simplant: stopped at t = {t_s:.3f} s after {s['steps']} steps, "

@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadsil import frames, hilcodec, wire
+from quadsil import frames, hilcodec, signing, wire
 
 Vec3 = tuple[float, float, float]
 Inputs = tuple[float, float, float, float]
@@ -651,6 +651,14 @@ class HilServer:
         self._spin_until = 0.0
 
     # --- lifecycle ---------------------------------------------------------------------
+    def enable_signing(self, key: bytes, link_id: int = 0) -> None:
+        """MAVLink 2 signing on the plant link: every frame out signed, every frame in must be
+        signed with the same key (no unsigned exceptions: both ends are machines), replays
+        refused. Frames then go through pymavlink (quadsil.hilcodec takes unsigned ones only).
+        """
+        signing.apply(self.encoder.mav, key, link_id, unsigned_ok=frozenset())
+        signing.apply(self.parser.mav, key, link_id, unsigned_ok=frozenset())
+
     def open(self) -> HilServer:
         if self.transport is None:
             self.transport = open_transport(self.config.link)
@@ -859,7 +867,9 @@ class HilServer:
             while got is None and not self._stop:
                 now = clock()
                 if now >= deadline:
-                    sent_at = self._send(packets)  # the same bytes: never step unanswered
+                    if self.encoder.mav.signing.sign_outgoing:  # a fresh signature, or a replay
+                        packets = [signing.resign(f, self.encoder.mav) for f in packets]
+                    sent_at = self._send(packets)  # the same frames: never step unanswered
                     c.resends += 1
                     deadline = sent_at + timeout
                     continue

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quadsil import signing
 from quadsil.faultproxy import FaultProxy, Faults, ProxyStats
 from tests.conftest import free_tcp_port, free_udp_port
 from tests.support.params import write_params
@@ -84,6 +85,8 @@ def run_lockstep(
     outage_at_step: int | None = None,
     seed: int = 1,
     timeout_s: float = 90.0,
+    plant_args: tuple[str, ...] = (),
+    ap_args: tuple[str, ...] = (),
 ) -> LockstepRun:
     """The paper's run (truth estimator, autostarted reference) through a fault proxy."""
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
@@ -93,7 +96,7 @@ def run_lockstep(
         plant = subprocess.Popen(
             [sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{plant_port}",
              "--scenario", "paper", "--rate", f"{RATE_HZ:g}", "--duration", f"{duration_s:g}",
-             "--lockstep-timeout", f"{lockstep_timeout_s:g}", "--log", str(log)],
+             "--lockstep-timeout", f"{lockstep_timeout_s:g}", "--log", str(log), *plant_args],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         proxy = FaultProxy(
@@ -104,7 +107,7 @@ def run_lockstep(
         ap = subprocess.Popen(
             [sys.executable, "-m", "autopilot", "--plant", f"udpout:127.0.0.1:{proxy.port}",
              "--gcs", "none", "--api", "none", "--no-zenoh", "--rate", f"{RATE_HZ:g}",
-             "--params", str(PAPER_TRUTH)],
+             "--params", str(PAPER_TRUTH), *ap_args],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         t0 = time.monotonic()
@@ -192,6 +195,26 @@ def test_lockstep_loss_never_deadlocks_and_flies_the_same_flight(direction, p, c
     sd = math.sqrt(st.received * p * (1 - p))
     assert abs(st.dropped - st.received * p) < 5 * sd + 2, st
     assert st.dropped >= 1
+    _balanced(run)
+    _same_flight(run, clean)
+
+
+def test_signed_plant_link_under_loss_flies_the_same_flight(clean, tmp_path) -> None:
+    # Signing on the plant link (both ends, one key): a re-sent step carries new signatures
+    # (the same bytes again would be refused as a replay and the lockstep would deadlock), and
+    # the signatures change nothing else: the same flight as unsigned and fault-free.
+    key = tmp_path / "plant.key"
+    signing.write_key(key)
+    f = Faults(drop=0.05)
+    run = run_lockstep(
+        f, f, plant_args=("--signing-key", str(key)), ap_args=("--plant-signing-key", str(key))
+    )
+    assert run.plant["steps"] == STEPS
+    assert run.drops > 0 and run.plant["resends"] >= run.proxy.to_client.dropped - SLACK
+    sig = run.plant["signing"]
+    assert sig["good"] >= STEPS and sig["bad"] == 0 and sig["rejected"] == 0, sig
+    ap_sig = _stats_line(run.output.split("--- autopilot")[1], "autopilot: signing ")["plant"]
+    assert ap_sig["good"] >= STEPS and ap_sig["bad"] == 0, ap_sig  # no resend seen as replay
     _balanced(run)
     _same_flight(run, clean)
 

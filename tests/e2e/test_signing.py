@@ -118,3 +118,43 @@ def test_gs_signs_with_the_same_key_and_is_refused_without(tmp_path) -> None:
     bad = subprocess.run([sys.executable, "-m", "autopilot", "--signing-key", str(loose)],
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
     assert bad.returncode == 2 and "chmod 600" in bad.stderr, bad.stderr
+
+
+def _stats(proc: Proc, prefix: str) -> dict:
+    line = next((ln for ln in proc.lines if ln.startswith(prefix)), None)
+    assert line is not None, proc.output
+    return json.loads(line[len(prefix) :].replace("'", '"'))
+
+
+@pytest.mark.parametrize("ap_key", ["wrong", "none"])
+def test_signed_plant_link_refuses_an_unsigned_or_wrongly_signed_peer(tmp_path, ap_key) -> None:
+    # The plant signs and insists on signatures; the autopilot has another key or none. No
+    # step may be taken on its controls (lockstep: the plant re-sends step 0 and waits), the
+    # refusals are counted on both sides, and both still stop cleanly.
+    signing.write_key(tmp_path / "plant.key")
+    signing.write_key(tmp_path / "other.key")
+    pp = free_udp_port()
+    plant = Proc(["simplant", "--link", f"udpin:127.0.0.1:{pp}", "--scenario", "hover",
+                  "--lockstep-timeout", "0.05", "--signing-key", str(tmp_path / "plant.key")],
+                 "plant")  # fmt: skip
+    ap_args = ["autopilot", "--plant", f"udpout:127.0.0.1:{pp}", "--gcs", "none", "--api",
+               "none", "--no-zenoh"]  # fmt: skip
+    if ap_key == "wrong":
+        ap_args += ["--plant-signing-key", str(tmp_path / "other.key")]
+    ap = Proc(ap_args, "autopilot")
+    with running(plant, ap):
+        wait_for(lambda: any("autopilot: sysid" in ln for ln in ap.lines), 30, "autopilot up")
+        time.sleep(2.0)  # the autopilot's HEARTBEATs (and any answer) arrive meanwhile
+        assert ap.alive() and plant.alive(), ap.output + plant.output
+    assert plant.p.returncode == 0 and ap.p.returncode == 0, plant.output + ap.output
+    st = _stats(plant, "simplant: stats ")
+    assert st["steps"] == 0 and st["controls"] == 0, st
+    sig = st["signing"]
+    assert sig["good"] == 0, sig
+    refused = sig["bad"] if ap_key == "wrong" else sig["rejected"]
+    assert refused >= 2, sig  # its HEARTBEATs, every 0.5 s until the plant answers
+    assert _stats(ap, "autopilot: stopped; ")["sensors"] == 0, ap.output
+    if ap_key == "wrong":
+        # nor does the autopilot accept the plant's frames (it never saw one arrive: the
+        # plant does not send before its peer has spoken validly)
+        assert _stats(ap, "autopilot: signing ")["plant"]["good"] == 0
