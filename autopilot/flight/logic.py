@@ -34,6 +34,10 @@ class TrajectoryLike(Protocol):
     def sample(self, t_s: float) -> Reference: ...
 
 
+TOUCHDOWN_NONE, TOUCHDOWN_MAYBE, TOUCHDOWN_LANDED = 0, 1, 2
+MAYBE_LANDED_FRAC = 0.5  # of land_detect_time_s: idle the motors, then confirm
+
+
 @dataclass
 class FlightOutput:
     """What the loop needs from the flight logic for one control tick."""
@@ -320,7 +324,8 @@ class FlightLogic:
             return self._out(False, ref, True)
         if self.mode == "AUTO.LAND":
             ref = self._land_reference(t_s)
-            if self._touchdown(t_s, state):
+            stage = self._touchdown(t_s, state)
+            if stage == TOUCHDOWN_LANDED:
                 self._ref = ref
                 self.landed_state = LANDED_ON_GROUND
                 self.mode = "AUTO.LOITER"
@@ -328,6 +333,12 @@ class FlightLogic:
                 self.disarm(force=True)
                 if self.on_landed is not None:
                     self.on_landed()
+                return self._out(False, ref, True)
+            if stage == TOUCHDOWN_MAYBE:
+                # PX4's "maybe landed": motors to idle while the detector confirms, so the
+                # controller does not push (and saturate its moments) against the ground. A
+                # false alarm in the air ends at once: falling is not "still".
+                self._ref = ref
                 return self._out(False, ref, True)
         elif self.mode == "OFFBOARD" and self._offboard is not None:
             sp = self._setpoint or OffboardSetpoint(position_m=self._ref.position_m)
@@ -426,7 +437,9 @@ class FlightLogic:
             yaw_rad=r0.yaw_rad,
         )
 
-    def _touchdown(self, t_s: float, s: VehicleState) -> bool:
+    def _touchdown(self, t_s: float, s: VehicleState) -> int:
+        """TOUCHDOWN_NONE, _MAYBE (still and low thrust for MAYBE_LANDED_FRAC of the detection
+        time) or _LANDED (for all of it)."""
         p = self.params
         v = s.velocity_mps
         still = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) < p.land_detect_speed_mps
@@ -434,9 +447,12 @@ class FlightLogic:
         if still and low_thrust and (t_s - self._land_t0) > 0.5:
             if self._land_since is None:
                 self._land_since = t_s
-            return t_s - self._land_since >= p.land_detect_time_s
+            held = t_s - self._land_since
+            if held >= p.land_detect_time_s:
+                return TOUCHDOWN_LANDED
+            return TOUCHDOWN_MAYBE if held >= MAYBE_LANDED_FRAC * p.land_detect_time_s else 0
         self._land_since = None
-        return False
+        return TOUCHDOWN_NONE
 
     def _emit(self, severity: int, text: str) -> None:
         self.events.append(Event(severity, text))

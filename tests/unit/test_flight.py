@@ -123,3 +123,49 @@ def test_disarm_in_air_needs_force() -> None:
     _fly(fl, 0.0, 20.0)
     assert not fl.disarm()[0]
     assert fl.disarm(force=True)[0]
+
+
+def _landing_on_ground(fl: FlightLogic) -> float:
+    """Armed in AUTO.LAND, resting on the ground (z = 0, still): the time landing began."""
+    fl.update(0.0, VehicleState(), 0.0)
+    assert fl.arm(True)[0] and fl.takeoff(1.0)[0]
+    t = _fly(fl, 0.01, 15.0)
+    assert fl.land()[0]
+    return t
+
+
+def test_maybe_landed_idles_the_motors_then_disarms() -> None:
+    # PX4's land detector: still + low thrust for half the detection time -> "maybe landed",
+    # motors to idle (no pushing, no saturated moments against the ground) while still armed;
+    # for the whole detection time -> landed, disarmed.
+    fl = _logic()
+    t0 = _landing_on_ground(fl)
+    p = fl.params
+    on_ground = VehicleState()
+    outs, t, u1 = [], t0, 3.0  # pressing on the ground: thrust well below hover
+    while fl.armed and t < t0 + 10.0:
+        out = fl.update(t, on_ground, u1)
+        outs.append((t, out.motors_on, fl.armed))
+        u1 = 3.0 if out.motors_on else 0.0
+        t += 0.01
+    idle = [tt for tt, on, armed in outs if not on and armed]
+    assert idle, "no maybe-landed phase"
+    # idles from 0.5 s (landing starts counting) + half the detection time
+    assert idle[0] == pytest.approx(t0 + 0.5 + 0.5 * p.land_detect_time_s, abs=0.03)
+    assert not fl.armed and fl.landed_state == LANDED_ON_GROUND
+    assert t - idle[0] == pytest.approx(0.5 * p.land_detect_time_s, abs=0.03)
+
+
+def test_maybe_landed_false_alarm_resumes_control() -> None:
+    # Idling in the air (a false alarm): the vehicle sinks, is no longer still, and the motors
+    # come back on with the controller reset; no disarm.
+    fl = _logic()
+    t0 = _landing_on_ground(fl)
+    t = t0
+    while t < t0 + 1.2:
+        out = fl.update(t, VehicleState(position_m=(0, 0, 0.3)), 3.0 if t < t0 + 1.0 else 0.0)
+        t += 0.01
+    assert not out.motors_on and fl.armed
+    out = fl.update(t, VehicleState(position_m=(0, 0, 0.29), velocity_mps=(0, 0, -0.5)), 0.0)
+    assert out.motors_on and out.reset_controller and fl.armed
+    assert fl.mode == "AUTO.LAND"
