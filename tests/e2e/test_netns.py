@@ -17,6 +17,7 @@ root and `ip netns`; skipped with the reason otherwise. docs/deployment.md is th
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -132,8 +133,13 @@ def test_takeoff_and_circle_across_namespaces(lan: Lan, tmp_path: Path) -> None:
             print("\n\n".join(f"--- {p.name}\n{p.output}" for p in procs))
             raise
         finally:
+            # gs record stops on SIGTERM too, also where SIGINT is ignored (a background job).
+            rec.p.terminate()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                rec.p.wait(10)
             rec.stop()
-    assert all(p.alive() is False for p in procs)
+    # Every program was up to the end and stopped cleanly on SIGINT (exit 0).
+    assert [p.p.returncode for p in procs] == [0, 0, 0, 0], [p.p.returncode for p in procs]
     assert f"bound {a['plant']}:{PLANT_PORT}" in plant.output, plant.output
     recorded = next(x for x in rec.lines if x.startswith("recorded"))
     assert int(recorded.split()[1]) > 100, recorded  # MAVLink crossed to the gs namespace
