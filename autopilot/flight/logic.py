@@ -138,6 +138,10 @@ class FlightLogic:
             return False, f"Takeoff denied: altitude {alt} m out of range"
         p = self._state.position_m
         base = self._ref if self.landed_state == LANDED_IN_AIR else self._rest_here()
+        if self.landed_state != LANDED_ON_GROUND and alt < p[2]:
+            # PX4 (navigator takeoff): a takeoff never goes down; hold the current altitude.
+            alt = p[2]
+            self._emit(5, "Already higher than takeoff altitude")
         target = (p[0], p[1], alt)
         self._start_segment(base, target, base.yaw_rad)
         self.mode = "AUTO.TAKEOFF"

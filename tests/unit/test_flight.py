@@ -169,3 +169,18 @@ def test_maybe_landed_false_alarm_resumes_control() -> None:
     out = fl.update(t, VehicleState(position_m=(0, 0, 0.29), velocity_mps=(0, 0, -0.5)), 0.0)
     assert out.motors_on and out.reset_controller and fl.armed
     assert fl.mode == "AUTO.LAND"
+
+
+def test_takeoff_in_the_air_never_descends() -> None:
+    # PX4's navigator: a takeoff below the current altitude holds the current one, and says so.
+    fl = _logic()
+    fl.update(0.0, VehicleState(), 0.0)
+    assert fl.arm(True)[0] and fl.takeoff(3.0)[0]
+    t = _fly(fl, 0.01, 20.0)
+    assert fl.update(t, VehicleState(position_m=(0, 0, 3.0)), 7.85).reference.position_m[2] == (
+        pytest.approx(3.0, abs=1e-6)
+    )
+    assert fl.takeoff(1.0)[0]
+    assert any("Already higher" in e.text for e in fl.events)
+    _fly(fl, t, t + 10.0)
+    assert fl._ref.position_m[2] == pytest.approx(3.0, abs=1e-6)
