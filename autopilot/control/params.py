@@ -17,12 +17,17 @@ V3 = tuple[float, float, float]
 DEFAULT_GAINS_PATH = Path(__file__).with_name("gains.toml")
 
 
+# No gain, mass or limit of a ~1 kg quadrotor comes near this: a value above it is a typo or
+# an attack (a PARAM_SET of 1e30), refused like a negative one.
+ABSURD = 1e6
+
+
 def _pos(unit: str = "", doc: str = "") -> dict:
-    return spec(min=0.0, exclusive_min=True, unit=unit, doc=doc)
+    return spec(min=0.0, exclusive_min=True, max=ABSURD, unit=unit, doc=doc)
 
 
 def _nonneg(unit: str = "", doc: str = "") -> dict:
-    return spec(min=0.0, unit=unit, doc=doc)
+    return spec(min=0.0, max=ABSURD, unit=unit, doc=doc)
 
 
 @dataclass(frozen=True)

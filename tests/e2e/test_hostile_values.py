@@ -288,6 +288,7 @@ PARAMS = {
     "gain-inf": ParamSet("FT_K1_X", INF, "FT_K1_X: must be finite"),
     "gain-minus-inf": ParamSet("FT_K2_Z", -INF, "FT_K2_Z: must be finite"),
     "smc-gain-negative": ParamSet("SMC_POS_LAM_X", -1.0, "SMC_POS_LAM_X"),
+    "gain-absurd-1e30": ParamSet("FT_M2_R", 1e30, "FT_M2_R"),  # finite, far beyond 1e6
     "speed-nan": ParamSet("MPC_XY_VEL_MAX", NAN, "MPC_XY_VEL_MAX: must be finite"),
     "stream-rate-1000hz": ParamSet("QS_SR_ATT_HZ", 1000.0, "QS_SR_ATT_HZ"),
     "loop-rate-1e6": ParamSet("QS_LOOP_RATE", 1e6, "QS_LOOP_RATE"),
