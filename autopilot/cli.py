@@ -82,16 +82,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.plant = f"udpout:127.0.0.1:{wire.PLANT_PORT + i}"
     if args.api is None:
         args.api = f"udpout:127.0.0.1:{wire.API_PORT + i}"
+    # Bind where the traffic goes: a loopback socket cannot send to another host (every send
+    # would fail, counted, and the ground station would never hear a HEARTBEAT).
     if args.gcs_bind is None:
-        args.gcs_bind = f"127.0.0.1:{18570 + i}"
+        args.gcs_bind = f"{_bind_host(args.gcs)}:{18570 + i}"
     if args.api_bind is None:
-        args.api_bind = f"127.0.0.1:{14580 + i}"
+        args.api_bind = f"{_bind_host(args.api)}:{14580 + i}"
     if args.sysid is None:
         args.sysid = i + 1
     if args.zenoh_listen is None and args.zenoh_config is None and i:
         host, port = wire.ZENOH_ENDPOINT.rsplit(":", 1)
         args.zenoh_listen = [f"{host}:{int(port) + i}"]
     return args
+
+
+def _bind_host(url: str | None) -> str:
+    """127.0.0.1 for a loopback (or no) remote, 0.0.0.0 for any other host."""
+    parts = (url or "").split(":")
+    host = parts[1] if len(parts) == 3 else "127.0.0.1"
+    return "127.0.0.1" if host.startswith("127.") or host in ("localhost", "") else "0.0.0.0"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -115,3 +115,15 @@ def test_a_command_ack_goes_to_the_sender_only() -> None:
         a.close()
         b.close()
         link.close()
+
+
+def test_autopilot_bind_defaults_follow_the_remote() -> None:
+    # A loopback socket cannot send to another host: binds follow the remote's address.
+    from autopilot import cli
+
+    a = cli.parse_args(["--gcs", "udpout:10.0.0.3:14550", "--instance", "2"])
+    assert (a.gcs_bind, a.api_bind) == ("0.0.0.0:18572", "127.0.0.1:14582")
+    a = cli.parse_args([])
+    assert (a.gcs_bind, a.api_bind) == ("127.0.0.1:18570", "127.0.0.1:14580")
+    a = cli.parse_args(["--api", "udpout:192.168.1.5:14540", "--gcs-bind", "10.0.0.2:1"])
+    assert (a.gcs_bind, a.api_bind) == ("10.0.0.2:1", "0.0.0.0:14580")
