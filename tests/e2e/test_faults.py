@@ -219,6 +219,14 @@ def test_signed_plant_link_under_loss_flies_the_same_flight(clean, tmp_path) -> 
     _same_flight(run, clean)
 
 
+def test_spin_polling_flies_the_same_flight(clean) -> None:
+    # --spin-us changes how each side waits, never what is exchanged: the same flight.
+    spin = ("--spin-us", "300")
+    run = run_lockstep(plant_args=spin, ap_args=spin)
+    assert run.plant["steps"] == STEPS and run.plant["resends"] == 0
+    _same_flight(run, clean)
+
+
 def test_delay_and_jitter_fly_the_same_flight(clean) -> None:
     # 2 +- 1 ms each way: a round trip of 2-6 ms, so the re-send timeout is set above that.
     f = Faults(delay_ms=2.0, jitter_ms=1.0)
