@@ -875,8 +875,10 @@ def soak_report(
             }
             for s in samples
         ],
-        "period_error_p99_per_window": [
-            [round(w.t_s, 2), w.period_error_us["p99"]] for w in windows
+        # Each 1 s window: [t_s, period error p99, max (us), late iterations so far].
+        "windows": [
+            [round(w.t_s, 2), w.period_error_us["p99"], w.period_error_us["max"], w.late_iterations]
+            for w in windows
         ],
     }
 
@@ -927,9 +929,9 @@ def plot_soak(rep: dict, path: Path) -> None:
     ax1.axvline(rep["warmup_s"], color="k", ls=":", lw=0.8, label="end of warm-up")
     ax1.set_ylabel("RSS (MB)")
     ax1.legend(fontsize=8)
-    win = rep["period_error_p99_per_window"]
+    win = rep["windows"]
     if win:
-        ax2.plot([t for t, _ in win], [v for _, v in win], lw=0.5, alpha=0.5, label="1 s windows")
+        ax2.plot([w[0] for w in win], [w[1] for w in win], lw=0.5, alpha=0.5, label="1 s windows")
     for m in rep["minutes"]:
         if m["period_error_p99_us"] is not None:
             ax2.hlines(m["period_error_p99_us"], m["t_start_s"], m["t_end_s"], colors="C3", lw=2)
@@ -984,7 +986,13 @@ class SoakStopped(Exception):
 
 
 def _fly(
-    link, names: Sequence[str], alt_m: float, stop: threading.Event, flown: list, errors: list
+    link,
+    names: Sequence[str],
+    alt_m: float,
+    stop: threading.Event,
+    flown: list,
+    errors: list,
+    events: list,
 ):
     """Arm, take off, then the trajectories in turn until `stop` (a thread: MAVLink waits)."""
     from groundstation import commands
@@ -995,12 +1003,15 @@ def _fly(
 
     link.add_periodic(0.05, check_stop)
     try:
+        events.append((time.monotonic(), "arm"))
         commands.arm(link, wait_s=60.0)
+        events.append((time.monotonic(), "takeoff"))
         commands.takeoff(link, alt_m)
         commands.wait_takeoff_done(link, 60.0)
         i = 0
         while not stop.is_set():
             name = names[i % len(names)]
+            events.append((time.monotonic(), f"start {name}"))
             commands.start_trajectory(link, commands.TrajectoryRequest(name))
             commands.wait_trajectory(link, 120.0)
             flown.append(name)
@@ -1020,6 +1031,7 @@ def run_soak(cfg: SoakConfig, json_path: Path, command: str, progress=None) -> d
     zenoh_ep = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     samples: list[SoakSample] = []
     flown: list[str] = []
+    events: list[tuple[float, str]] = []  # (monotonic s, what): when the gs commanded what
     errors: list[str] = []
     stop = threading.Event()
     with tempfile.TemporaryDirectory() as tmp:
@@ -1043,7 +1055,7 @@ def run_soak(cfg: SoakConfig, json_path: Path, command: str, progress=None) -> d
             listener = TimingListener(zenoh_ep, 1, t0)
             flyer = threading.Thread(
                 target=_fly,
-                args=(link, cfg.trajectories, cfg.takeoff_alt_m, stop, flown, errors),
+                args=(link, cfg.trajectories, cfg.takeoff_alt_m, stop, flown, errors, events),
                 daemon=True,
             )
             flyer.start()
@@ -1103,6 +1115,7 @@ def run_soak(cfg: SoakConfig, json_path: Path, command: str, progress=None) -> d
         "scheduling": sched,
         "trajectories_flown": len(flown),
         "trajectories": flown,
+        "flight_events": [[round(t - t0, 2), what] for t, what in events],
         "flight_errors": errors,
         "run": run,
     }

@@ -221,8 +221,9 @@ def test_drift_verdict():
 def test_soak_report_is_complete_from_synthetic_data():
     cfg = b.SoakConfig(duration_s=190.0, warmup_s=10.0)
     rep = b.soak_report(cfg, samples(lambda t: 66_000, 190.0), payloads(190.0, {}), 190.0, {})
-    for k in ("rss", "minutes", "verdict", "samples", "period_error_p99_per_window"):
+    for k in ("rss", "minutes", "verdict", "samples", "windows"):
         assert k in rep
+    assert rep["windows"][0] == [0.0, 100.0, 300.0, 0]  # t, p99, max, late so far
     assert len(rep["minutes"]) == 3 and rep["timing_windows"] == 190  # one per second
     assert rep["verdict"]["memory_flat"] and rep["verdict"]["no_deadline_drift"]
     text = b.soak_text(rep)
