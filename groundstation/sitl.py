@@ -350,33 +350,37 @@ def run_fleet(cfg: SitlConfig, vehicles: int, ready_timeout_s: float,
     from groundstation.link import GsError
     from groundstation.watch import sigterm_as_interrupt
 
-    with Fleet(cfg, vehicles) as fleet:
-        console.print(
-            f"starting {vehicles} x simplant + autopilot "
-            f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}/<i>"
-        )
-        wait_fleet_ready(fleet, ready_timeout_s)
-        rows = fleet.rows()
-        t = Table(title=f"SIL fleet ready: {vehicles} vehicles, GCS traffic to "
-                  f"{cfg.gcs_listen_url} (gs --link)")  # fmt: skip
-        for k in rows[0]:
-            t.add_column(k)
-        for r in rows:
-            t.add_row(*r.values())
-        console.print(t)
-        console.print(f"watch all: {fleet.watch_command()}")
-        console.print("Ctrl-C stops every process.")
-        end = math.inf if duration_s is None else time.monotonic() + duration_s
+    fleet = Fleet(cfg, vehicles)
+    # SIGTERM as Ctrl-C from the first child on: the children run in sessions of their own,
+    # so a plain SIGTERM exit would leave them running
+    with sigterm_as_interrupt():
         try:
-            with sigterm_as_interrupt():
-                while time.monotonic() < end:
-                    d = fleet.dead()
-                    if d is not None:
-                        raise GsError(f"vehicle {d[0]}: {d[1].name} exited with "
-                                      f"{d[1].p.returncode}:\n{d[1].tail()}")  # fmt: skip
-                    time.sleep(0.2)
+            fleet.start()
+            console.print(
+                f"starting {vehicles} x simplant + autopilot "
+                f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}/<i>"
+            )
+            wait_fleet_ready(fleet, ready_timeout_s)
+            rows = fleet.rows()
+            t = Table(title=f"SIL fleet ready: {vehicles} vehicles, GCS traffic to "
+                      f"{cfg.gcs_listen_url} (gs --link)")  # fmt: skip
+            for k in rows[0]:
+                t.add_column(k)
+            for r in rows:
+                t.add_row(*r.values())
+            console.print(t)
+            console.print(f"watch all: {fleet.watch_command()}")
+            console.print("Ctrl-C stops every process.")
+            end = math.inf if duration_s is None else time.monotonic() + duration_s
+            while time.monotonic() < end:
+                d = fleet.dead()
+                if d is not None:
+                    raise GsError(f"vehicle {d[0]}: {d[1].name} exited with "
+                                  f"{d[1].p.returncode}:\n{d[1].tail()}")  # fmt: skip
+                time.sleep(0.2)
         except KeyboardInterrupt:
             pass
-        codes = fleet.stop()
+        finally:
+            codes = fleet.stop()
     console.print(f"stopped: {codes}")
     return codes
