@@ -40,7 +40,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from groundstation.link import GsError
+from groundstation.link import GsError, UsageError
 
 FIGURES = ("period_error_us", "sensor_to_actuator_us", "controller_us", "estimator_us")
 PCTS = (50.0, 90.0, 99.0, 99.9)
@@ -640,7 +640,7 @@ def run_bench(cfg: BenchConfig, json_path: Path, command: str) -> dict:
     """Both phases, then bench.json, bench.txt and bench.png (same stem as `json_path`)."""
     unknown = [x for x in cfg.phases if x not in PHASES]
     if unknown or not cfg.phases:
-        raise GsError(f"unknown phases {unknown} (known: {', '.join(PHASES)})")
+        raise UsageError(f"unknown phases {unknown} (known: {', '.join(PHASES)})")
     load_before = os.getloadavg()
     seconds = cfg.duration_s / len(cfg.phases)
     with tempfile.TemporaryDirectory() as tmp:
@@ -1157,7 +1157,7 @@ class BenchRequest:
 def run_request(req: BenchRequest, command: str, say=print) -> tuple[dict, Path]:
     """Run what `gs bench` asked; print the text report; (report, JSON path)."""
     if req.soak and req.lockstep:
-        raise GsError("--soak runs in real time: drop --lockstep")
+        raise UsageError("--soak runs in real time: drop --lockstep")
     results = Path("results") / "bench"
     if req.soak:
         path = req.json_path or results / "soak.json"

@@ -228,3 +228,23 @@ def test_soak_report_is_complete_from_synthetic_data():
     assert rep["verdict"]["memory_flat"] and rep["verdict"]["no_deadline_drift"]
     text = b.soak_text(rep)
     assert "memory flat" in text and "RSS autopilot" in text
+
+
+def test_usage_errors_before_any_process_starts(tmp_path):
+    from groundstation.link import UsageError
+
+    with pytest.raises(UsageError, match="real time"):
+        b.run_request(b.BenchRequest(soak=True, lockstep=True), "gs bench", lambda s: None)
+    with pytest.raises(UsageError, match="unknown phases"):
+        b.run_request(
+            b.BenchRequest(phases=("hover", "bogus"), json_path=tmp_path / "x.json"), "gs", print
+        )
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_scheduling_options_win_over_the_recommendation():
+    assert b.BenchRequest(no_rt=True).sched() == dict.fromkeys(
+        ("plant_cpu", "autopilot_cpu", "priority")
+    )
+    s = b.BenchRequest(no_rt=True, priority=10, autopilot_cpu=0).sched()
+    assert s == {"plant_cpu": None, "autopilot_cpu": 0, "priority": 10}
