@@ -40,6 +40,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from groundstation.demo import free_port
 from groundstation.link import GsError, UsageError
 
 FIGURES = ("period_error_us", "sensor_to_actuator_us", "controller_us", "estimator_us")
@@ -308,12 +309,6 @@ def recommended_sched(priority: int = 50) -> dict[str, int | None]:
             limit = 99
         out["priority"] = max(2, min(priority, int(limit)))
     return out
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 # --------------------------------------------------------------------------------------------
