@@ -427,7 +427,14 @@ def formation(
         out.print(f"formation {shape} started ({vehicles} vehicles, ACKs within "
                   f"{st.ack_spread_s * 1000:.0f} ms)")  # fmt: skip
         if wait:
-            fm.follow(fleet, req.sysids, max(600.0, o.timeout))
+            shown: set[int] = set()
+
+            def show(prog) -> None:
+                for s in sorted(prog.done - shown):
+                    shown.add(s)
+                    out.print(f"vehicle {s}: done")
+
+            fm.follow(fleet, req.sysids, max(600.0, o.timeout), show)
             out.print("formation done")
     except GsError as e:
         raise fail(e) from None

@@ -135,6 +135,7 @@ def test_gs_sitl_three_vehicles_fly_a_formation(tmp_path) -> None:
             assert fm.returncode == 0, fm.stdout + fm.stderr + _tails(logs)
             assert "formation circle started (3 vehicles" in fm.stdout
             assert "formation done" in fm.stdout
+            assert all(f"vehicle {s}: done" in fm.stdout for s in (1, 2, 3)), fm.stdout
             time.sleep(0.5)
         finally:
             for s in subs:
