@@ -875,8 +875,10 @@ def trajectory_request(p: list[float]) -> tuple[str, dict[str, float]]:
 # SET_MESSAGE_INTERVAL: the fastest stream asked for (the QS_SR_*_HZ parameters' limit).
 MAX_STREAM_HZ = 500.0
 # MAV_CMD_USER_1: the trajectory is checked at this many evenly spaced times before it flies,
-# against the geofence and the offboard setpoint bounds (absurd, not merely fast).
-TRAJ_CHECK_SAMPLES = 1000
+# against the geofence and the offboard setpoint bounds (absurd, not merely fast). It runs in
+# the loop thread: ~3 us a sample, so 200 keep the stall under one 500 Hz period (1 000 cost
+# ~5 ms: deadline misses in the soak). Between samples the in-flight geofence still holds.
+TRAJ_CHECK_SAMPLES = 200
 TRAJ_MAX_SPEED_MPS = offboard.MAX_ABS_VELOCITY_MPS
 TRAJ_MAX_ACCEL_MPS2 = offboard.MAX_ABS_ACCEL_MPS2
 
