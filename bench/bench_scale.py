@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import subprocess
 import tempfile
 import time
@@ -97,7 +98,7 @@ def run_n(n: int, a: argparse.Namespace, tmp: Path) -> ScaleRow:
             args += ["--gcs", "none", "--api", "none", "--sysid", str(i + 1),
                      "--params", str(params)]  # fmt: skip
             if a.zenoh:
-                args += ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(1)}"]
+                args += ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"]
             else:
                 args.append("--no-zenoh")
             aps.append(Child(args))
