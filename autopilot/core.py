@@ -103,6 +103,7 @@ class Autopilot:
     controller_name: str = ""
     on_tick: Callable[[Autopilot], None] | None = None
     spin_s: float = 0.0  # lockstep: poll for the plant's next step this long before sleeping
+    _plant_silence_told: bool = False
     _t_s: float = 0.0
     _last_sensor_usec: int = -1
     _next_tick_s: float = 0.0
@@ -211,12 +212,21 @@ class Autopilot:
         self._check_gcs_link(now_wall)
         self._flush_events()
         timeout = self.params.loop.sensor_timeout_s
-        if (
-            self._last_sensor_wall is not None
-            and now_wall - self._last_sensor_wall > max(timeout, 1.0 if self.lockstep else timeout)
-            and self.flight.armed
-        ):
+        silent = self._last_sensor_wall is not None and (
+            now_wall - self._last_sensor_wall > max(timeout, 1.0 if self.lockstep else timeout)
+        )
+        if silent and self.lockstep:
+            # Lockstep: simulated time stops with the plant (as PX4's lockstep clock does), so
+            # nothing can happen to the vehicle meanwhile; landing on a wall-clock silence
+            # would make the flight depend on the machine's load. Say it, once per silence; a
+            # restarted plant is caught by its time jump.
+            if not self._plant_silence_told and self.flight.armed:
+                self._plant_silence_told = True
+                self.flight.events.append(Event(4, "Plant silent: simulation paused"))
+        elif silent and self.flight.armed:
             self.flight.failsafe_land("sensor stream lost")
+        if not silent:
+            self._plant_silence_told = False
 
     def identity(self) -> Identity:
         return Identity(armed=self.flight.armed, mode=self.flight.mode)

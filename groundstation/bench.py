@@ -325,6 +325,7 @@ class BenchConfig:
     priority: int | None = None
     phases: tuple[str, ...] = ("hover", "trajectory")
     seed: int = 0
+    spin_us: float = 0.0  # lockstep: both sides poll this long before sleeping (--spin-us)
 
 
 @dataclass
@@ -386,6 +387,9 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
     ap_cmd += ["--gcs", "none", "--api", "none", "--params", str(params)]
     if cfg.lockstep:
         plant_cmd += ["--duration", f"{seconds:g}"]
+        if cfg.spin_us:
+            plant_cmd += ["--spin-us", f"{cfg.spin_us:g}"]
+            ap_cmd += ["--spin-us", f"{cfg.spin_us:g}"]
     else:
         plant_cmd.append("--realtime")
         ap_cmd.append("--realtime")
@@ -495,6 +499,7 @@ def build_report(cfg: BenchConfig, phases: list[PhaseResult], load_before, comma
     rep["cpu"] = cpu
     rep["scheduling"] = phases[0].sched
     if cfg.lockstep:
+        rep["spin_us"] = cfg.spin_us
         sim = sum(p.sim_s for p in phases)
         # The plant's own stepping time when it reports it (first step sent to the last taken),
         # else from the autopilot's start line to the plant's exit (a little longer).
@@ -576,7 +581,10 @@ def text_report(rep: dict) -> str:
         "scheduling: " + json.dumps(rep["scheduling"]),
     ]
     if "speed_factor" in rep:
-        lines.append(f"speed factor: {rep['speed_factor']}x real time ({rep['sim_s']} s simulated)")
+        lines.append(
+            f"speed factor: {rep['speed_factor']}x real time ({rep['sim_s']} s simulated, "
+            f"spin {rep.get('spin_us', 0):g} us)"
+        )
     for k, ok in rep.get("targets", {}).items():
         lines.append(f"target {k}: {'met' if ok else 'MISSED'}")
     return "\n".join(lines) + "\n"
@@ -1123,6 +1131,11 @@ def run_soak(cfg: SoakConfig, json_path: Path, command: str, progress=None) -> d
 # --------------------------------------------------------------------------------------------
 # `gs bench` (groundstation/cli.py parses, this runs)
 # --------------------------------------------------------------------------------------------
+# Lockstep polling window (simplant/autopilot --spin-us) when each loop has its own CPU: a
+# loopback ping-pong costs ~14 us polled against ~90 us woken by select (docs/timing.md).
+LOCKSTEP_SPIN_US = 300.0
+
+
 @dataclass
 class BenchRequest:
     """The `gs bench` options, as given (None: the default)."""
@@ -1140,6 +1153,15 @@ class BenchRequest:
     soak: bool = False
     warmup_s: float = 30.0
     sample_s: float = 10.0
+    spin_us: float | None = None  # lockstep: None = LOCKSTEP_SPIN_US when pinned, else 0
+
+    def spin(self, sched: dict[str, int | None]) -> float:
+        """Lockstep polling window: explicit wins; by default only with each loop pinned to a
+        CPU of its own (polling then saves the wake-ups; without, it steals the peer's CPU)."""
+        if self.spin_us is not None:
+            return self.spin_us
+        pc, ac = sched.get("plant_cpu"), sched.get("autopilot_cpu")
+        return LOCKSTEP_SPIN_US if pc is not None and ac is not None and pc != ac else 0.0
 
     def sched(self) -> dict[str, int | None]:
         """Explicit options win; otherwise docs/timing.md's recommendation (unless --no-rt)."""
@@ -1177,13 +1199,15 @@ def run_request(req: BenchRequest, command: str, say=print) -> tuple[dict, Path]
         text = soak_text(rep)
     else:
         path = req.json_path or results / "bench.json"
+        sched = req.sched()
         cfg = BenchConfig(
             rate_hz=req.rate_hz,
             duration_s=req.duration_s or 60.0,
             lockstep=req.lockstep,
             zenoh=req.zenoh,
             phases=req.phases,
-            **req.sched(),
+            spin_us=req.spin(sched) if req.lockstep else 0.0,
+            **sched,
         )
         rep = run_bench(cfg, path, command)
         text = text_report(rep)

@@ -805,6 +805,15 @@ def bench(
     ] = False,
     warmup: Annotated[float, typer.Option(help="--soak: warm-up before RSS 'start', s")] = 30.0,
     sample_every: Annotated[float, typer.Option(help="--soak: sample period, s", min=0.5)] = 10.0,
+    spin_us: Annotated[
+        float | None,
+        typer.Option(
+            help="--lockstep: both loops poll this long for the answer before sleeping "
+            "[default: 300 when each is pinned to its own CPU, else 0]",
+            min=0.0,
+            max=100_000.0,
+        ),
+    ] = None,
 ) -> None:
     """Latency/jitter benchmark of simplant + autopilot (docs/timing.md), or a --soak.
 
@@ -829,6 +838,7 @@ def bench(
         soak=soak,
         warmup_s=warmup,
         sample_s=sample_every,
+        spin_us=spin_us,
     )
     try:
         b.run_request(req, " ".join(["gs", *sys.argv[1:]]), lambda s: print(s, flush=True))

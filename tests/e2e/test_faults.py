@@ -83,6 +83,7 @@ def run_lockstep(
     duration_s: float = DURATION_S,
     lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S,
     outage_at_step: int | None = None,
+    outage_s: float = 0.5,
     seed: int = 1,
     timeout_s: float = 90.0,
     plant_args: tuple[str, ...] = (),
@@ -103,7 +104,7 @@ def run_lockstep(
             ("127.0.0.1", 0), ("127.0.0.1", plant_port), to_server, to_client, seed=seed,
         ).start()  # fmt: skip
         if outage_at_step is not None:
-            _outage_when(proxy, outage_at_step, 0.5)
+            _outage_when(proxy, outage_at_step, outage_s)
         ap = subprocess.Popen(
             [sys.executable, "-m", "autopilot", "--plant", f"udpout:127.0.0.1:{proxy.port}",
              "--gcs", "none", "--api", "none", "--no-zenoh", "--rate", f"{RATE_HZ:g}",
@@ -274,6 +275,15 @@ def test_half_second_outage_is_ridden_out(clean) -> None:
     # re-sent every 5 ms (at most: a busy machine wakes up later) for 0.5 s
     assert run.plant["resends"] >= 20, run.plant
     assert run.plant["resends"] >= run.proxy.to_client.outage_dropped - SLACK
+    _same_flight(run, clean)
+
+
+def test_lockstep_outage_longer_than_the_sensor_timeout_pauses_not_lands(clean) -> None:
+    # 1.5 s dark, beyond the 1 s wall-clock sensor timeout: in lockstep the simulation is
+    # paused, not lost (PX4's lockstep clock stops too), so no failsafe landing: the same
+    # flight as without the outage, whatever the machine's load.
+    run = run_lockstep(outage_at_step=600, outage_s=1.5, lockstep_timeout_s=0.05)
+    assert run.proxy.outages == 1 and run.plant["steps"] == STEPS
     _same_flight(run, clean)
 
 

@@ -88,12 +88,11 @@ def test_gs_sitl_three_vehicles_fly_a_formation(tmp_path) -> None:
     vgcs = _free_run(socket.SOCK_DGRAM, N)
     zen = _free_run(socket.SOCK_STREAM, N)
     gcs = _free_run(socket.SOCK_DGRAM, 1)
-    # Ground truth, as the single-vehicle bound below. Six lockstep processes on two shared,
-    # loaded cores: a pair can be starved of the CPU for a second (round trips up to 0.56 s
-    # measured at load 9), which the lockstep "sensor stream lost" failsafe (1 s) would take
-    # for a dead plant; the failsafe is not what this test is about.
+    # Ground truth, as the single-vehicle bound below. (Six lockstep processes on two loaded
+    # cores can starve a pair for a second; in lockstep that pauses the simulation, it does
+    # not trigger the sensor-loss failsafe.)
     params = tmp_path / "ap.toml"
-    params.write_text('[estimator]\nname = "truth"\n\n[loop]\nsensor_timeout_s = 4.0\n')
+    params.write_text('[estimator]\nname = "truth"\n')
     logs = tmp_path / "logs"
     sitl = Proc(["groundstation", "--timeout", "120", "sitl", "--vehicles", str(N),
                  "--plant-port", str(plant), "--gcs-port", str(gcs),
