@@ -34,6 +34,7 @@ bench: $(STAMP)
 	MAVLINK20=1 $(VENV)/bin/gs bench --rate 500 --duration 60
 	MAVLINK20=1 $(VENV)/bin/gs bench --rate 1000 --duration 60 --json results/bench/bench_1000hz.json
 	MAVLINK20=1 $(VENV)/bin/gs bench --lockstep --rate 500 --duration 20 --json results/bench/bench_lockstep.json
+	MAVLINK20=1 $(PY) -m bench.bench_scale --max 16 --duration 10
 
 # 10 minutes of one process pair in real time, flying (docs/timing.md); not part of `make bench`.
 soak: $(STAMP)

@@ -12,7 +12,14 @@ import os
 import subprocess
 import sys
 
-BENCHES = ("bench.bench_model", "bench.bench_controller", "bench.bench_lockstep", "bench.bench_sil")
+BENCHES = (
+    "bench.bench_model",
+    "bench.bench_controller",
+    "bench.bench_lockstep",
+    "bench.bench_sil",
+    "bench.bench_exchange",
+    "bench.bench_pingpong",
+)
 
 
 def main() -> int:
