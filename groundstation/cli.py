@@ -10,8 +10,10 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import contextlib
 import json
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -71,18 +73,26 @@ def fail(e: GsError) -> typer.Exit:
     return typer.Exit(e.code)
 
 
-def with_link(ctx: typer.Context, fn):
-    """Open the link, run fn(link), map failures to exit codes, always close."""
-    o = _opts(ctx)
-    lk = None
+@contextlib.contextmanager
+def exit_codes() -> Iterator[None]:
+    """Map a command's failures to exit codes: GsError -> its code, Ctrl-C -> 130."""
     try:
-        lk = o.open()
-        return fn(lk)
+        yield
     except GsError as e:
         raise fail(e) from None
     except KeyboardInterrupt:
         err.print("gs: interrupted")
         raise typer.Exit(130) from None
+
+
+def with_link(ctx: typer.Context, fn):
+    """Open the link, run fn(link), map failures to exit codes, always close."""
+    o = _opts(ctx)
+    lk = None
+    try:
+        with exit_codes():
+            lk = o.open()
+            return fn(lk)
     finally:
         if lk is not None:
             lk.close()
@@ -420,27 +430,25 @@ def formation(
         raise fail(e) from None
     fleet = None
     try:
-        fleet = fm.FleetLink(o.link, o.timeout, fallback=False, signing_key=o.signing_key)
-        st = fm.start(fleet, req, out.print)
-        for s, org in st.origins.items():
-            out.print(f"vehicle {s}: {shape} about N {org[0]:+.2f} E {org[1]:+.2f} U {org[2]:.2f}")
-        out.print(f"formation {shape} started ({vehicles} vehicles, ACKs within "
-                  f"{st.ack_spread_s * 1000:.0f} ms)")  # fmt: skip
-        if wait:
-            shown: set[int] = set()
+        with exit_codes():
+            fleet = fm.FleetLink(o.link, o.timeout, fallback=False, signing_key=o.signing_key)
+            st = fm.start(fleet, req, out.print)
+            for s, org in st.origins.items():
+                out.print(
+                    f"vehicle {s}: {shape} about N {org[0]:+.2f} E {org[1]:+.2f} U {org[2]:.2f}"
+                )
+            out.print(f"formation {shape} started ({vehicles} vehicles, ACKs within "
+                      f"{st.ack_spread_s * 1000:.0f} ms)")  # fmt: skip
+            if wait:
+                shown: set[int] = set()
 
-            def show(prog) -> None:
-                for s in sorted(prog.done - shown):
-                    shown.add(s)
-                    out.print(f"vehicle {s}: done")
+                def show(prog) -> None:
+                    for s in sorted(prog.done - shown):
+                        shown.add(s)
+                        out.print(f"vehicle {s}: done")
 
-            fm.follow(fleet, req.sysids, max(600.0, o.timeout), show)
-            out.print("formation done")
-    except GsError as e:
-        raise fail(e) from None
-    except KeyboardInterrupt:
-        err.print("gs: interrupted")
-        raise typer.Exit(130) from None
+                fm.follow(fleet, req.sysids, max(600.0, o.timeout), show)
+                out.print("formation done")
     finally:
         if fleet is not None:
             fleet.close()
@@ -840,13 +848,8 @@ def bench(
         sample_s=sample_every,
         spin_us=spin_us,
     )
-    try:
+    with exit_codes():
         b.run_request(req, " ".join(["gs", *sys.argv[1:]]), lambda s: print(s, flush=True))
-    except GsError as e:
-        raise fail(e) from None
-    except KeyboardInterrupt:
-        err.print("gs: interrupted")
-        raise typer.Exit(130) from None
 
 
 def main() -> None:

@@ -102,7 +102,11 @@ def _fly(gcs: Gcs, z: StateSubscriber, ap: Proc, plant: Proc) -> None:
             hold.append((t, m.z - home.z))
             if t - t_hold0 >= 10.0:
                 break
-    assert hold and hold[-1][0] - hold[0][0] >= 9.9, f"hold too short: {len(hold)} samples"
+    # The GCS streams run on the wall clock: in lockstep at ~10x a 30 Hz stream is ~3 samples
+    # per simulated second, so the first sample may come a few tenths after t_hold0.
+    assert hold and hold[-1][0] - t_hold0 >= 10.0 and hold[0][0] - t_hold0 < 1.0, (
+        f"hold too short: {len(hold)} samples from {hold[0][0] if hold else None} s"
+    )
     worst = max(abs(zz + 2.0) for _, zz in hold)
     assert worst < 0.1, f"altitude above home off by {worst:.3f} m during the hold"
 
