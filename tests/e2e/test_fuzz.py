@@ -268,7 +268,9 @@ def test_fuzz_every_port_while_hovering(tmp_path) -> None:
                 after, n_after = _hover_deviation(z, t_after, hover)
                 # The GCS link still answers, the first time: no retry (a retry hid a partial
                 # frame left by the fuzz swallowing the next real command; test_hostile_values
-                # has the focused case).
+                # has the focused case). Our own socket first: unread for seconds, its buffer
+                # is full and the kernel would drop the ACK there (seen: 3 108 drops).
+                gcs.drain()
                 ack = gcs.command(512, 242, timeout=3.0)  # REQUEST_MESSAGE HOME_POSITION
                 assert ack.result == 0, "the GCS link no longer answers commands"
             finally:

@@ -4,10 +4,10 @@ new source port; the vehicle does not notice.
 One lockstep flight, hovering at 2 m after a takeoff. A `gs record` and a plain pymavlink GCS
 (both on the autopilot's own GCS port, as a second ground station) are killed and restarted;
 `gs status` and `gs hold` work right after; ten more "restarts" (fresh sockets that send one
-HEARTBEAT each) show the client table's real bound: every client heard within the last 10 s
-(UdpServerLink.client_timeout_s) is served, and entries expire 10 s after a client's last
-frame. Then, with the GCS-loss failsafe on (NAV_DLL_ACT = land, COM_DL_LOSS_T = 5 s), a
-restart faster than the timeout does not trigger it. That a longer absence does trigger it is
+HEARTBEAT each) are each served at once (that entries expire client_timeout_s, 10 s, after
+a client's last frame is tests/unit/test_udp_server.py's). Then, with the GCS-loss failsafe
+on (NAV_DLL_ACT = land, COM_DL_LOSS_T = 5 s), a restart faster than the timeout does not
+trigger it. That a longer absence does trigger it is
 tests/e2e/test_failsafes.py::test_gcs_link_loss_holds_then_lands.
 """
 
@@ -33,7 +33,6 @@ pytestmark = pytest.mark.e2e
 
 LOITER = (3 << 24) | (4 << 16)  # quadsil.px4modes: AUTO.LOITER
 LOW = {"flight": {"takeoff_alt_m": 1.0}}
-CLIENT_TIMEOUT_S = 10.0  # autopilot.mavlink.udp_server.UdpServerLink.client_timeout_s
 DLL_T_S = 5.0  # COM_DL_LOSS_T for the failsafe part: a plain GCS restarts in ~1-2 s here
 
 # A plain pymavlink ground station: a GCS heartbeat at 2 Hz, a line per vehicle heartbeat.
@@ -188,14 +187,8 @@ def test_gs_restarts_go_unnoticed_and_the_client_table_stays_bounded(tmp_path) -
             p1 = position(st)
             assert math.dist(p0, p1) < 0.1, (p0, p1)
 
-            # the client table: the ten one-datagram clients expire 10 s after their frame
-            last = raws[-1].sent
-            time.sleep(max(0.0, last + CLIENT_TIMEOUT_S + 0.5 - time.monotonic()))
-            for c in raws:
-                c.received()  # what was queued before the expiry
-            time.sleep(1.0)
-            still = [c.received() for c in raws]
-            assert still == [0] * len(raws), still
+            # the client table's bound (entries expire client_timeout_s after a client's last
+            # frame) is tests/unit/test_udp_server.py's: waiting out 10 s here costs the suite
             n0 = len(plain.lines)  # the live GCS is still served
             wait_for(lambda: len(plain.lines) > n0, 5, "the live GCS still hears the vehicle")
             print(f"gs restart: heartbeat gap < {gap:.2f} s, hover moved {math.dist(p0, p1):.3f} m")

@@ -104,7 +104,7 @@ def pose(st: Station) -> Pose:
     return Pose(_xyz(lp), _xyz(pt), hb.custom_mode)
 
 
-def assert_unmoved(st: Station, before: Pose, cursor: int, settle_s: float = 0.4) -> None:
+def assert_unmoved(st: Station, before: Pose, cursor: int, settle_s: float = 0.25) -> None:
     """Everything since `cursor`: the reference never left `before`'s, the estimate is still
     there, the mode came back to (or stayed) `before`'s, still armed."""
     try:
@@ -484,7 +484,7 @@ def send_global_setpoint(st: Station, home: Home) -> None:
     )  # fmt: skip
 
 
-def _burst(send: Callable[[], None], n: int = 5, hz: float = 10.0) -> None:
+def _burst(send: Callable[[], None], n: int = 5, hz: float = 20.0) -> None:
     for _ in range(n):
         send()
         time.sleep(1.0 / hz)

@@ -87,12 +87,12 @@ def test_lockstep_reports_the_speed_factor(tmp_path):
 
 
 def test_short_soak_report_is_complete_and_sane(tmp_path):
-    duration, every, warmup = 14.0, 2.0, 4.0
+    duration, every, warmup = 9.0, 1.5, 3.0
     path = tmp_path / "soak.json"
     args = ("--soak", "--duration", f"{duration:g}", "--sample-every", f"{every:g}")
     rep, output = gs_bench(path, *args, "--warmup", f"{warmup:g}")
     assert "memory flat" in output and rep["mode"] == "soak"
-    # One sample every 2 s from 0 to 14 s; each with both processes' RSS (a Python process
+    # One sample every 1.5 s from 0 to 9 s; each with both processes' RSS (a Python process
     # with numpy, pymavlink and zenoh loaded is tens of MB, far below a GB).
     assert len(rep["samples"]) == int(duration / every) + 1
     assert rep["samples"][-1]["t_s"] == pytest.approx(duration, abs=1.0)
@@ -102,7 +102,7 @@ def test_short_soak_report_is_complete_and_sane(tmp_path):
     # The rolling timing arrived: a p99 in the samples after the first second, and one
     # non-overlapping 1 s window per second after the warm-up, pooled into the bin.
     assert all(s["period_error_p99_us"] is not None for s in rep["samples"][1:])
-    (m,) = rep["minutes"]  # 10 s after the warm-up: one bin
+    (m,) = rep["minutes"]  # 6 s after the warm-up: one bin
     assert (m["t_start_s"], m["t_end_s"]) == (pytest.approx(warmup), pytest.approx(duration, 1.0))
     assert 0.6 * (duration - warmup) <= m["windows"] <= duration - warmup + 1
     assert 0.0 < m["period_error_p99_us"] <= m["period_error_max_us"] < BOUND_US

@@ -120,6 +120,15 @@ class Gcs:
         self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)  # a GCS, so the autopilot sees us
         return m
 
+    def drain(self) -> int:
+        """Read (and drop) everything queued on our socket; how many messages. A test that
+        stopped reading for seconds has a full receive buffer (212 kB) in which the kernel
+        drops whatever comes next, an ACK included: a real ground station reads all along."""
+        n = 0
+        while self.conn.recv_match(blocking=False) is not None:
+            n += 1
+        return n
+
     def command(self, cmd: int, *params: float, timeout: float = 5.0):
         p = list(params) + [0.0] * (7 - len(params))
         self.conn.mav.command_long_send(self.target, 1, cmd, 0, *p)

@@ -77,6 +77,32 @@ def test_every_recent_client_gets_the_traffic() -> None:
         link.close()
 
 
+def test_clients_expire_after_their_timeout_and_the_remote_stays() -> None:
+    # The client table's bound: a client is served for client_timeout_s after its last valid
+    # frame, then dropped (a restarted ground station's old port, a spoofed source).
+    link = UdpServerLink("udpout:127.0.0.1:9", 1, 1, "t", client_timeout_s=1.0)
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(10)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+            s.sendto(_frames()[0], link.local)
+        deadline = time.monotonic() + 2
+        while len(link.clients) < len(socks) and time.monotonic() < deadline:
+            link.recv_all()
+        assert len(link.targets()) == 1 + len(socks)  # the remote and every client
+        socks[0].sendto(_frames()[0], link.local)  # one client stays alive
+        time.sleep(0.6)
+        link.recv_all()
+        time.sleep(0.6)
+        t = link.targets()
+        assert t == [("127.0.0.1", 9), socks[0].getsockname()], t
+        assert len(link.clients) == 1
+    finally:
+        for s in socks:
+            s.close()
+        link.close()
+
+
 def test_a_command_ack_goes_to_the_sender_only() -> None:
     from autopilot.mavlink.gcs import GcsEndpoint
 
