@@ -48,7 +48,7 @@ pytestmark = pytest.mark.e2e
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_TRUTH = ROOT / "experiments" / "sil" / "paper_truth.toml"
 RATE_HZ = 500.0
-DURATION_S = 3.0  # 1 500 lockstep steps
+DURATION_S = 2.0  # 1 000 lockstep steps (the outages start at step 600)
 LOCKSTEP_TIMEOUT_S = 0.005  # a lost step costs 5 ms of wall time, not 0.5 s
 STEPS = round(DURATION_S * RATE_HZ)
 # A few datagrams are not step traffic: the autopilot's HEARTBEATs (every 0.5 s until the plant
