@@ -97,10 +97,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def _bind_host(url: str | None) -> str:
-    """127.0.0.1 for a loopback (or no) remote, 0.0.0.0 for any other host."""
-    parts = (url or "").split(":")
-    host = parts[1] if len(parts) == 3 else "127.0.0.1"
-    return "127.0.0.1" if host.startswith("127.") or host in ("localhost", "") else "0.0.0.0"
+    """127.0.0.1 for a loopback remote (or none, or one the link will refuse anyway), 0.0.0.0
+    for any other host."""
+    from autopilot.mavlink.udp_server import parse_udp_url
+
+    try:
+        host = parse_udp_url(url or "")[1][0]
+    except ValueError:
+        return "127.0.0.1"
+    return "127.0.0.1" if host.startswith("127.") or host == "localhost" else "0.0.0.0"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -108,8 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.sysid <= 254:
         print("autopilot: --sysid must be in 1..254", file=sys.stderr)
         return 2
-    if not 0.0 <= args.spin_us <= 100_000.0:  # NaN fails too
-        print(f"autopilot: --spin-us must be in [0, 100000], got {args.spin_us}", file=sys.stderr)
+    if not 0.0 <= args.spin_us <= wire.SPIN_MAX_US:  # NaN fails too
+        print(
+            f"autopilot: --spin-us must be in [0, {wire.SPIN_MAX_US:g}], got {args.spin_us}",
+            file=sys.stderr,
+        )
         return 2
     try:
         ap, telemetry = build(args)

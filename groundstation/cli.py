@@ -23,6 +23,7 @@ from rich.console import Console
 from rich.table import Table
 
 from groundstation.link import GCS_LISTEN_DEFAULT, GsError, UsageError, VehicleLink
+from quadsil import wire
 
 out = Console()
 err = Console(stderr=True)
@@ -819,7 +820,7 @@ def bench(
             help="--lockstep: both loops poll this long for the answer before sleeping "
             "[default: 300 when each is pinned to its own CPU, else 0]",
             min=0.0,
-            max=100_000.0,
+            max=wire.SPIN_MAX_US,
         ),
     ] = None,
 ) -> None:

@@ -93,6 +93,8 @@ class MessageCodec:
     def fields_from_wire(self, wire_values: Sequence[Any]) -> list[Any]:
         """Flat wire-order values -> the message class's constructor arguments."""
         t = tuple(wire_values)
+        if self._pick is not None:
+            return list(self._pick(t))
         return [t[s] if n == 0 else list(t[s : s + n]) for s, n in self._fields]
 
     def message(self, frame: bytes) -> Any | None:
@@ -103,10 +105,7 @@ class MessageCodec:
         t = self.unpack(frame)
         if t is None:
             return None
-        if self._pick is not None:
-            m = self.light(*self._pick(t))
-        else:
-            m = self.light(*[t[s] if n == 0 else list(t[s : s + n]) for s, n in self._fields])
+        m = self.light(*(self._pick(t) if self._pick is not None else self.fields_from_wire(t)))
         m._src = (frame[5], frame[6], frame[4])
         return m
 

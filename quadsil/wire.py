@@ -16,6 +16,8 @@ PLANT_PORT = 4560  # simplant listens (udpin); autopilot sends first (udpout)
 GCS_PORT = 14550  # ground stations listen; autopilot sends to it (udpout)
 API_PORT = 14540  # MAVSDK-style API clients listen; autopilot sends to it (udpout)
 ZENOH_ENDPOINT = "tcp/127.0.0.1:7447"  # autopilot's zenoh peer listens here
+# Lockstep polling window (`simplant/autopilot --spin-us`): [0, SPIN_MAX_US] microseconds.
+SPIN_MAX_US = 100_000.0
 
 DEFAULT_PLANT_LISTEN = f"udpin:127.0.0.1:{PLANT_PORT}"
 DEFAULT_PLANT_CONNECT = f"udpout:127.0.0.1:{PLANT_PORT}"

@@ -96,8 +96,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not 0 <= args.instance <= 253:
             return _fail("--instance must be in 0..253", 2)
         args.link = f"udpin:127.0.0.1:{wire.PLANT_PORT + args.instance}"
-    if not (0.0 <= args.spin_us <= 100_000.0):  # NaN fails too
-        return _fail(f"--spin-us: must be in [0, 100000], got {args.spin_us}")
+    if not (0.0 <= args.spin_us <= wire.SPIN_MAX_US):  # NaN fails too
+        return _fail(f"--spin-us: must be in [0, {wire.SPIN_MAX_US:g}], got {args.spin_us}")
     for name in ("rate", "physics_rate", "duration", "lockstep_timeout"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v >= 0.0):

@@ -572,8 +572,10 @@ class HilConfig:
             raise ValueError(f"lockstep timeout must be > 0 s, got {self.lockstep_timeout_s}")
         if self.duration_s is not None and not (self.duration_s >= 0.0):
             raise ValueError(f"duration must be >= 0 s, got {self.duration_s}")
-        if not (0.0 <= self.spin_s <= 0.1):
-            raise ValueError(f"spin must be in [0, 0.1] s, got {self.spin_s}")
+        if not (0.0 <= self.spin_s <= wire.SPIN_MAX_US * 1e-6):
+            raise ValueError(
+                f"spin must be in [0, {wire.SPIN_MAX_US * 1e-6:g}] s, got {self.spin_s}"
+            )
 
 
 LOG_FLUSH_S = 0.5  # the CSV log reaches the disk at least this often (wall seconds)

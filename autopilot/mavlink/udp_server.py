@@ -156,11 +156,12 @@ class UdpServerLink:
             frames_ = split_frames(data)
             if frames_ is not None:
                 if self.wanted is not None:
-                    frames_ = self._keep_wanted(frames_)
-                    if not frames_:
+                    kept = self._keep_wanted(frames_)
+                    if not kept:
                         self.clients[addr] = self.last_rx_wall = now
                         return []
-                    data = b"".join(f for _, f in frames_)
+                    if len(kept) != len(frames_):
+                        frames_, data = kept, b"".join(f for _, f in kept)
                 if self.fast is not None and not self.mav.signing.secret_key:
                     msgs = decode_fast(frames_, self.fast)
         if msgs is None:  # anything the fast path does not take: pymavlink decides and counts
