@@ -156,14 +156,14 @@ class UdpServerLink:
             frames_ = split_frames(data)
             if frames_ is not None:
                 if self.wanted is not None:
-                    kept = self._keep_wanted(frames_)
-                    if not kept:
+                    frames_ = self._keep_wanted(frames_)
+                    if not frames_:
                         self.clients[addr] = self.last_rx_wall = now
                         return []
-                    if len(kept) != len(frames_):
-                        frames_, data = kept, b"".join(f for _, f in kept)
                 if self.fast is not None and not self.mav.signing.secret_key:
                     msgs = decode_fast(frames_, self.fast)
+                if msgs is None:  # pymavlink gets the kept frames only
+                    data = b"".join(f for _, f in frames_)
         if msgs is None:  # anything the fast path does not take: pymavlink decides and counts
             if self.mav.buf_len():
                 # A frame never spans UDP datagrams: what an earlier one left (a truncated frame,
