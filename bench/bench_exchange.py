@@ -1,6 +1,7 @@
 """CPU cost of one lockstep exchange, split by side, with no sockets and no wake-ups.
 
     .venv/bin/python -m bench.bench_exchange [--steps 5000] [--zenoh] [--profile plant|autopilot]
+        [--codec]
 
 The real objects of both processes in one interpreter: simplant's `HilServer` (its encoder,
 datagram parser and plant step) and the autopilot built by `autopilot.cli.build()` (its plant
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import math
 import os
 import pstats
 import socket
@@ -58,9 +60,9 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def build_pair(tmp: Path, zenoh: bool, rate_hz: float = 500.0):
+def build_pair(tmp: Path, zenoh: bool, rate_hz: float = 500.0, params_toml: str = HOVER_PARAMS):
     params = tmp / "hover.toml"
-    params.write_text(HOVER_PARAMS)
+    params.write_text(params_toml)
     argv = ["--plant", f"udpout:127.0.0.1:{_free_udp_port()}", "--gcs", "none", "--api", "none",
             "--rate", f"{rate_hz:g}", "--params", str(params)]  # fmt: skip
     argv += ["--zenoh-listen", f"tcp/127.0.0.1:{_free_udp_port()}"] if zenoh else ["--no-zenoh"]
@@ -135,11 +137,67 @@ def run(steps: int, zenoh: bool, profile: str | None = None) -> dict[str, float]
     }
 
 
+def step_pair(srv, ap, cap, k: int) -> None:
+    """One exchange of the in-process pair (as `run`, without the timing)."""
+    autopilot_receive(ap, b"".join(srv._encode(k)))
+    answer = b"".join(cap.out)
+    cap.out.clear()
+    a = srv._handle_datagram(answer, srv.time_usec(k))
+    if a is None:
+        raise RuntimeError(f"step {k}: no controls in the answer")
+    srv._advance(a.inputs, a.armed)
+
+
+def codec_costs(n: int = 20000) -> dict[str, float]:
+    """us per call, best of 5: pymavlink's pack/parse of HIL_SENSOR and HIL_ACTUATOR_CONTROLS
+    against quadsil.hilcodec's."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from quadsil import hilcodec
+
+    sensor = (123456, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1013.0, 0.0, 10.0, 15.0,
+              0x1FFF, 0)  # fmt: skip
+    act = (123456, 1, 0.5, 0.1, -0.1, 0.0, *([0.0] * 12), 128)  # wire order
+    mav = mavlink.MAVLink(None, 1, 1)
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    s_frame = hilcodec.HIL_SENSOR.pack(0, 1, 1, *sensor)
+    a_frame = hilcodec.HIL_ACTUATOR_CONTROLS.pack(0, 1, 1, *act)
+    a_fields = hilcodec.HIL_ACTUATOR_CONTROLS.fields_from_wire(act)
+    calls = {
+        "pymavlink pack HIL_SENSOR": lambda: mav.hil_sensor_encode(*sensor).pack(mav),
+        "hilcodec pack HIL_SENSOR": lambda: hilcodec.HIL_SENSOR.pack(0, 1, 1, *sensor),
+        "pymavlink parse HIL_SENSOR": lambda: parser.parse_buffer(s_frame),
+        "hilcodec parse HIL_SENSOR": lambda: hilcodec.HIL_SENSOR.message(s_frame),
+        "pymavlink pack HIL_ACTUATOR_CONTROLS": lambda: mav.hil_actuator_controls_encode(
+            *a_fields
+        ).pack(mav),
+        "hilcodec pack HIL_ACTUATOR_CONTROLS": lambda: hilcodec.HIL_ACTUATOR_CONTROLS.pack(
+            0, 1, 1, *act
+        ),
+        "pymavlink parse HIL_ACTUATOR_CONTROLS": lambda: parser.parse_buffer(a_frame),
+        "hilcodec parse HIL_ACTUATOR_CONTROLS": lambda: hilcodec.HIL_ACTUATOR_CONTROLS.message(
+            a_frame
+        ),
+    }
+    out = {}
+    for name, f in calls.items():
+        best = math.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                f()
+            best = min(best, (time.perf_counter() - t0) / n * 1e6)
+        out[name] = best
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--zenoh", action="store_true", help="telemetry session on (default off)")
     p.add_argument("--profile", choices=("plant", "autopilot"))
+    p.add_argument("--codec", action="store_true", help="also pymavlink vs hilcodec per frame")
     a = p.parse_args(argv)
     r = run(a.steps, a.zenoh, a.profile)
     serial = r["plant_us"] + r["autopilot_to_send_us"]
@@ -150,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
         f"500 Hz before syscalls and wake-ups; height after {a.steps} steps "
         f"{r['final_height_m']:.3f} m"
     )
+    if a.codec:
+        for name, us in codec_costs().items():
+            print(f"  {name:40s} {us:5.2f} us")
     return 0
 
 

@@ -19,6 +19,7 @@ BENCHES = (
     "bench.bench_sil",
     "bench.bench_exchange",
     "bench.bench_pingpong",
+    "bench.bench_hover_noise",
 )
 
 
