@@ -82,6 +82,16 @@ def autopilot_receive(ap, data: bytes) -> None:
         ap.on_plant_message(m)
 
 
+def plant_receive(srv, cap: _Capture, k: int) -> None:
+    """What the plant does with the autopilot's answer to step k: parse it, integrate."""
+    answer = b"".join(cap.out)
+    cap.out.clear()
+    a = srv._handle_datagram(answer, srv.time_usec(k))
+    if a is None:
+        raise RuntimeError(f"step {k}: no controls in the answer")
+    srv._advance(a.inputs, a.armed)
+
+
 def run(steps: int, zenoh: bool, profile: str | None = None) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as d:
         srv, ap, cap = build_pair(Path(d), zenoh)
@@ -107,12 +117,7 @@ def run(steps: int, zenoh: bool, profile: str | None = None) -> dict[str, float]
                 t2 = pc()
                 if prof and profile == "plant":
                     prof.enable()
-                answer = b"".join(cap.out)
-                cap.out.clear()
-                a = srv._handle_datagram(answer, srv.time_usec(k))
-                if a is None:
-                    raise RuntimeError(f"step {k}: no controls in the answer")
-                srv._advance(a.inputs, a.armed)
+                plant_receive(srv, cap, k)
                 if prof:
                     prof.disable()
                 t3 = pc()
@@ -140,12 +145,7 @@ def run(steps: int, zenoh: bool, profile: str | None = None) -> dict[str, float]
 def step_pair(srv, ap, cap, k: int) -> None:
     """One exchange of the in-process pair (as `run`, without the timing)."""
     autopilot_receive(ap, b"".join(srv._encode(k)))
-    answer = b"".join(cap.out)
-    cap.out.clear()
-    a = srv._handle_datagram(answer, srv.time_usec(k))
-    if a is None:
-        raise RuntimeError(f"step {k}: no controls in the answer")
-    srv._advance(a.inputs, a.armed)
+    plant_receive(srv, cap, k)
 
 
 def codec_costs(n: int = 20000) -> dict[str, float]:
