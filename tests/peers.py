@@ -1,0 +1,133 @@
+"""Real MAVLink peers for tests: PX4 SITL and ArduCopter SITL from ``../shared/peers``.
+
+Found at ``$QUADSIL_PEERS`` or ``<repo>/../shared/peers``; tests that need one call
+:func:`require_px4` / :func:`require_arducopter`, which skip with a reason elsewhere.
+
+Instance numbers are global across the suite (each peer's ports shift by its instance, and
+PX4's GCS link always sends to 14550): every test module takes its own from
+:data:`INSTANCES`, so no two tests can share a port even when run in parallel.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager, suppress
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+# One instance per test module that starts a peer (PX4 allows 0..9; instance 0 is left to
+# a developer's own PX4 on its default ports). Add a row when a module needs one.
+INSTANCES: dict[str, int] = {
+    "px4_simplant": 1,
+    "px4_simplant_offboard": 2,
+    "px4_compare": 3,
+    "px4_differential": 4,
+    "px4_sih_gs": 5,
+    "px4_ftp": 6,
+    "px4_bench": 7,
+    "px4_sih_mavsdk": 8,
+    "arducopter_differential": 1,
+    "arducopter_gs": 2,
+}
+
+
+def peers_dir() -> Path | None:
+    """The peers folder, or None when this machine has none."""
+    env = os.environ.get("QUADSIL_PEERS")
+    candidates = [Path(env)] if env else []
+    candidates.append(REPO.parent / "shared" / "peers")
+    for c in candidates:
+        if (c / "run-px4").exists():
+            return c
+    return None
+
+
+def require_px4() -> Path:
+    d = peers_dir()
+    if d is None or not (d / "px4" / "bin" / "px4").exists():
+        pytest.skip("PX4 SITL not found ($QUADSIL_PEERS or ../shared/peers)")
+    return d
+
+
+def require_arducopter() -> Path:
+    d = peers_dir()
+    if d is None or not (d / "ardupilot" / "bin" / "arducopter").exists():
+        pytest.skip("ArduCopter SITL not found ($QUADSIL_PEERS or ../shared/peers)")
+    return d
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """SIGTERM the peer's process group, then SIGKILL after ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        with suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=5.0)
+
+
+@contextmanager
+def px4(model: str, instance: int, workdir: Path, *, params: Mapping[str, float] | None = None,
+        speed_factor: float | None = None, log_name: str = "px4.log") -> Iterator[subprocess.Popen]:
+    """Run ``run-px4 MODEL INSTANCE WORKDIR`` in its own process group; stop it on exit.
+
+    ``params`` become ``PX4_PARAM_<NAME>`` variables; its console goes to ``workdir/log_name``.
+    """
+    d = require_px4()
+    env = dict(os.environ)
+    for k, v in (params or {}).items():
+        env[f"PX4_PARAM_{k}"] = str(v)
+    if speed_factor is not None:
+        env["PX4_SIM_SPEED_FACTOR"] = str(speed_factor)
+    workdir.mkdir(parents=True, exist_ok=True)
+    log = open(workdir / log_name, "wb")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([str(d / "run-px4"), model, str(instance), str(workdir / "px4")],
+                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            env=env, start_new_session=True)
+    try:
+        yield proc
+    finally:
+        _stop(proc)
+        log.close()
+
+
+@contextmanager
+def arducopter(instance: int, workdir: Path, *, speedup: float = 10.0,
+               log_name: str = "arducopter.log") -> Iterator[subprocess.Popen]:
+    """Run ``run-arducopter INSTANCE WORKDIR --speedup N``; MAVLink on TCP 5760+10*instance."""
+    d = require_arducopter()
+    workdir.mkdir(parents=True, exist_ok=True)
+    log = open(workdir / log_name, "wb")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([str(d / "run-arducopter"), str(instance), str(workdir / "ardu"),
+                             "--speedup", str(speedup)],
+                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        yield proc
+    finally:
+        _stop(proc)
+        log.close()
+
+
+def wait_for(pred, timeout_s: float, interval_s: float = 0.05, what: str = "condition"):
+    """Poll ``pred()`` until it returns a truthy value or ``timeout_s`` of wall time passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(interval_s)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
