@@ -42,6 +42,14 @@ class FlightParams:
     ground_alt_m: float = field(
         default=0.3, metadata=spec(min=0.0, max=5.0, unit="m", doc="below: counts as on ground")
     )
+    # PX4's RTL_RETURN_ALT (range 0..150 m); PX4's default 60 m would cross this SIL's 50 m
+    # geofence (GF_MAX_VER_DIST) and take a minute at its 1 m/s climb.
+    rtl_return_alt_m: float = field(
+        default=10.0,
+        metadata=spec(
+            min=0.0, max=150.0, unit="m", doc="RTL: climb to this above home before returning"
+        ),
+    )
     autostart_trajectory: str = field(
         default="",
         metadata=spec(doc="experiments: arm at boot and fly this trajectory in absolute frame"),

@@ -48,8 +48,12 @@ class Limits:
     ua_z_min_mps2: float = field(
         default=0.5, metadata=_pos("m/s^2", "floor of the vertical specific-thrust demand")
     )
+    # MPC_TILTMAX_AIR: PX4's range [20, 89] deg, plus 90 deg, the paper's "no limit" by its
+    # geometry (thrust may tilt to the horizontal: tan 90 deg never binds), the default; 0 is
+    # refused (it used to mean "off"). PX4's own default is 45 deg.
     tilt_max_deg: float = field(
-        default=0.0, metadata=spec(min=0.0, max=89.0, unit="deg", doc="tilt limit; 0 = off (paper)")
+        default=90.0,
+        metadata=spec(min=20.0, max=90.0, unit="deg", doc="tilt limit; 90 = none (paper)"),
     )
 
     def validate(self) -> None:

@@ -5,6 +5,9 @@ tick with the autopilot clock (simulation time in lockstep) and the estimate; co
 links call `arm()`, `takeoff()`, ... and get `(accepted, reason)` back for their COMMAND_ACK.
 
 Modes follow PX4's names (quadsil.px4modes). Landed state follows MAV_LANDED_STATE.
+
+Over 400 lines: one state machine whose modes share the reference, the segment and the landed
+state; its pure parts live beside it (governor.py, offboard.py, preflight.py).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import Any, Protocol
 
 from autopilot.flight.governor import Limits, Segment
 from autopilot.flight.offboard import OffboardFollower, OffboardSetpoint
+from autopilot.flight.preflight import arming_refusal
 from autopilot.params import FlightParams
 from autopilot.trajectory.blend import BlendedStart
 from autopilot.types import Reference, VehicleState
@@ -78,6 +82,8 @@ class FlightLogic:
     _offboard: OffboardFollower | None = None
     _setpoint: OffboardSetpoint | None = None
     _rtl_home: tuple[float, float] | None = None
+    _rtl_climbing: bool = False
+    _ground_z: float = 0.0  # local z (m, up) at arming: home's ground height
     _pending_takeoff: bool = False
     mission_progress: Callable[[float], None] | None = None  # called with the trajectory time
     _mission_land: bool = False
@@ -102,14 +108,20 @@ class FlightLogic:
         )
 
     # --- commands ------------------------------------------------------------------------
-    def arm(self, estimate_ok: bool, force: bool = False) -> tuple[bool, str]:
+    def arm(
+        self, estimate_ok: bool, force: bool = False, estimate_reason: str = ""
+    ) -> tuple[bool, str]:
+        """Arm, or (False, PX4's "Preflight Fail: ..." sentence) from the pre-arm checks
+        (flight.preflight); `estimate_reason`: the estimator's health reason."""
         if self.armed:
             return True, "already armed"
-        if not force and not estimate_ok:
-            return False, "Arming denied: estimator not ready"
-        if not force and self.landed_state != LANDED_ON_GROUND:
-            return False, "Arming denied: not landed"
+        why = arming_refusal(
+            estimate_ok, estimate_reason, self.landed_state == LANDED_ON_GROUND, force
+        )
+        if why is not None:
+            return False, why
         self.armed = True
+        self._ground_z = self._state.position_m[2]  # home's height: where landing stops
         self._hold_here()
         self._emit(6, "Armed")
         if self.mode == "AUTO.TAKEOFF" or self._pending_takeoff:
@@ -307,13 +319,21 @@ class FlightLogic:
         self._setpoint = sp
 
     def return_to_launch(self, home_xy: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Fly to home at the current altitude, then land."""
+        """PX4's return: climb over here to RTL_RETURN_ALT above home (the ground height at
+        arming) unless already higher, fly to home at that altitude, then land."""
         self.mode = "AUTO.RTL"
         self._traj, self._offboard = None, None
-        z = max(self._ref.position_m[2], self._state.position_m[2])
+        z_now = max(self._ref.position_m[2], self._state.position_m[2])
+        z = max(z_now, self._ground_z + self.params.rtl_return_alt_m)
         self._rtl_home = home_xy
-        self._start_segment(self._ref, (home_xy[0], home_xy[1], z), self._ref.yaw_rad)
-        self._emit(5, "Returning to launch")
+        here = self._ref.position_m
+        self._rtl_climbing = z > z_now
+        if self._rtl_climbing:
+            self._start_segment(self._ref, (here[0], here[1], z), self._ref.yaw_rad)
+            self._emit(5, f"Returning to launch: climbing to {z - self._ground_z:.1f} m")
+        else:
+            self._start_segment(self._ref, (home_xy[0], home_xy[1], z), self._ref.yaw_rad)
+            self._emit(5, "Returning to launch")
 
     # --- the tick -------------------------------------------------------------------------
     def update(self, t_s: float, state: VehicleState, u1_applied_n: float) -> FlightOutput:
@@ -373,6 +393,11 @@ class FlightLogic:
                 self.mode = "AUTO.LOITER"
                 self.landed_state = LANDED_IN_AIR
                 self._emit(6, "Takeoff complete")
+            elif self._segment.done(tt) and self.mode == "AUTO.RTL" and self._rtl_climbing:
+                self._rtl_climbing = False  # at the return altitude: now home, at that height
+                home = self._rtl_home or (0.0, 0.0)
+                self._ref = ref
+                self._start_segment(ref, (home[0], home[1], ref.position_m[2]), ref.yaw_rad)
             elif self._segment.done(tt) and self.mode == "AUTO.RTL":
                 self._segment = None
                 self._ref = ref
@@ -423,7 +448,10 @@ class FlightLogic:
         self._segment_t0 = self._t
 
     def _land_reference(self, t_s: float) -> Reference:
-        # Velocity ramps to -land_speed within the vertical accel limit, x/y/yaw held.
+        # Velocity ramps to -land_speed within the vertical accel limit, x/y/yaw held. The
+        # position stops at home's ground height (it never dives below the ground); the
+        # descent velocity stays until touchdown is detected, as PX4's land keeps its
+        # velocity setpoint: the ground, not the reference, ends the descent.
         r0 = self._land_ref
         v = self.params.land_speed_mps
         a = self.params.max_accel_xy_mps2
@@ -434,8 +462,11 @@ class FlightLogic:
         else:
             dz, vz, az = -0.5 * a * t_ramp * t_ramp - v * (tt - t_ramp), -v, 0.0
         p = r0.position_m
+        z = p[2] + dz
+        if z <= self._ground_z:
+            z, az = min(p[2], self._ground_z), 0.0
         return Reference(
-            position_m=(p[0], p[1], p[2] + dz),
+            position_m=(p[0], p[1], z),
             velocity_mps=(0.0, 0.0, vz),
             accel_mps2=(0.0, 0.0, az),
             yaw_rad=r0.yaw_rad,

@@ -213,6 +213,7 @@ def _autopilot() -> list[ParamDef]:
         ),
         _make("QS_LND_THR_FRAC", a, "flight.land_detect_thrust_frac", True),
         _make("QS_GROUND_ALT", a, "flight.ground_alt_m", True),
+        _make("RTL_RETURN_ALT", a, "flight.rtl_return_alt_m", True, doc="RTL return altitude"),
         _make("QS_LOOP_RATE", a, "loop.rate_hz", False, doc="control loop rate", reboot=True),
         _make("QS_SENS_TOUT", a, "loop.sensor_timeout_s", True),
         _make("QS_EST", a, "estimator.name", False, doc="estimator"),
