@@ -40,8 +40,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from groundstation.demo import free_port
 from groundstation.link import GsError, UsageError
+from quadsil import supervise
+from quadsil.supervise import free_port
 
 FIGURES = ("period_error_us", "sensor_to_actuator_us", "controller_us", "estimator_us")
 PCTS = (50.0, 90.0, 99.0, 99.9)
@@ -162,15 +163,13 @@ class Child:
     """`python -m <args>`; its output lines are collected with their arrival time."""
 
     def __init__(self, args: list[str], preexec=None) -> None:
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-        self.p = subprocess.Popen(
+        self.p = supervise.spawn(
             [sys.executable, "-m", *args],
-            env=env,
-            stdin=subprocess.DEVNULL,
+            env=supervise.python_env(),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
-            preexec_fn=preexec,
+            preexec=preexec,
         )
         self.lines: list[tuple[float, str]] = []
         self._t = threading.Thread(target=self._read, daemon=True)
@@ -209,21 +208,16 @@ class Child:
         """SIGINT (unless it is to end by itself), bounded wait (then SIGKILL); (CPU seconds of
         its whole life, from the reaped child's rusage; the reap time)."""
         before = _children_cpu_s()
-        if signal_first and self.p.poll() is None:
-            self.p.send_signal(signal.SIGINT)
-        try:
-            self.p.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait(5)
+        if not signal_first:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.p.wait(timeout_s)
+        supervise.stop(self.p, timeout_s, signal.SIGINT)
         t = time.monotonic()
         self._t.join(5)
         return _children_cpu_s() - before, t
 
     def kill(self) -> None:
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(5)
+        supervise.stop(self.p, 0.0, signal.SIGKILL)
 
 
 def _children_cpu_s() -> float:

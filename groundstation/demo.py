@@ -1,4 +1,4 @@
-"""`gs sitl` (the launcher's foreground loop) and `gs demo` (the one-command demo).
+"""`gs demo`: the one-command demo.
 
 The demo: start the SIL stack on free loopback ports, record, arm, take off to 8 m, fly the
 paper's trajectory from that hover (it descends 6 m in 20 s), then a second trajectory
@@ -9,94 +9,24 @@ folder. Every step has a deadline; any failure stops both processes and exits 1.
 from __future__ import annotations
 
 import json
-import math
 import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from rich.console import Console
-from rich.table import Table
 
 from groundstation import commands
-from groundstation.link import GsError, NoVehicle, VehicleLink
+from groundstation.link import GsError, VehicleLink
+from groundstation.ready import wait_ready
 from groundstation.record import Recorder, TelemetrySubscriber
-from groundstation.sitl import Sitl, SitlConfig
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_healthy(cfg: SitlConfig, timeout_s: float, sub: TelemetrySubscriber | None = None):
-    """Until the autopilot's zenoh status says the estimator is healthy (arming possible)."""
-    own = sub is None
-    if own:
-        try:
-            sub = TelemetrySubscriber(cfg.sysid, connect=[cfg.zenoh_endpoint])
-        except Exception as e:
-            raise GsError(f"cannot open zenoh session: {e}") from None
-    try:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            for _, doc in sub.query(f"quadsil/{cfg.sysid}/status", 1.0):
-                if doc.get("estimator_healthy"):
-                    return doc
-            time.sleep(0.2)
-    finally:
-        if own:
-            sub.close()
-    raise GsError(f"estimator not healthy within {timeout_s:g} s")
-
-
-def _ready(sitl: Sitl, timeout_s: float, link: VehicleLink | None = None) -> None:
-    """A heartbeat on the GCS port, then a healthy estimator; a dead child fails at once."""
-    cfg = sitl.cfg
-    own = link is None
-    lk = link or VehicleLink(cfg.gcs_listen_url, cfg.sysid, timeout_s, fallback=False)
-    try:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            dead = sitl.dead()
-            if dead is not None:
-                raise GsError(f"{dead.name} exited with {dead.p.returncode}:\n{dead.tail()}")
-            if lk.recv("HEARTBEAT", 0.5) is not None:
-                break
-        else:
-            raise NoVehicle(f"no heartbeat from the autopilot within {timeout_s:g} s")
-    finally:
-        if own:
-            lk.close()
-    wait_healthy(cfg, max(1.0, end - time.monotonic()))
-
-
-def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, console: Console):
-    with Sitl(cfg) as sitl:
-        console.print(
-            f"starting simplant + autopilot ({'lockstep' if cfg.lockstep else 'real time'}), "
-            f"logs in {cfg.log_dir}"
-        )
-        _ready(sitl, ready_timeout_s)
-        t = Table(title="SIL stack ready", show_header=False)
-        for k, v in sitl.endpoints().items():
-            t.add_row(k, v)
-        console.print(t)
-        console.print("Ctrl-C stops both processes.")
-        end = math.inf if duration_s is None else time.monotonic() + duration_s
-        try:
-            while time.monotonic() < end:
-                dead = sitl.dead()
-                if dead is not None:
-                    raise GsError(f"{dead.name} exited with {dead.p.returncode}:\n{dead.tail()}")
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
-        codes = sitl.stop()
-    console.print(f"stopped: {codes}")
-    return codes
-
+from groundstation.sitl import (
+    Sitl,
+    SitlConfig,
+    run_sitl,  # noqa: F401 (gs cli's import, until the gs cli cut)
+)
+from quadsil import supervise
+from quadsil.supervise import free_port
 
 # The paper's disturbances and uncertainties (scenarios/paper.toml), but starting at rest on the
 # ground at home with the ground plane on, so the flight can take off, hover and land; the
@@ -146,6 +76,20 @@ class DemoConfig:
 
 
 def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict:
+    """The demo in cfg.out_dir, refused if a running demo holds that folder; SIGTERM and
+    SIGHUP stop it as Ctrl-C does (children stopped, KeyboardInterrupt raised)."""
+    lock = supervise.RunLock(cfg.out_dir)
+    why = lock.acquire()
+    if why is not None:
+        raise GsError(why)
+    try:
+        with supervise.parent_signals_as_interrupt():
+            return _run_demo(cfg, console, timeout_s)
+    finally:
+        lock.release()
+
+
+def _run_demo(cfg: DemoConfig, console: Console, timeout_s: float) -> dict:
     from groundstation import plot as plot_mod
 
     out = cfg.out_dir
@@ -186,7 +130,7 @@ def run_demo(cfg: DemoConfig, console: Console, timeout_s: float = 60.0) -> dict
                                       callback=rec.on_sample)  # fmt: skip
         except Exception as e:
             raise GsError(f"cannot open zenoh session: {e}") from None
-        _ready(sitl, timeout_s, lk)
+        wait_ready(sitl, timeout_s, lk)
         step("arming")
         commands.arm(lk, wait_s=timeout_s)
         step(f"taking off to {cfg.takeoff_alt_m:g} m")

@@ -3,8 +3,11 @@
 
 The children are separate programs found on this Python (`python -m simplant`,
 `python -m autopilot`); gs never imports them. Their output goes to log files. Each child
-runs in its own session, so gs decides the shutdown order: autopilot first (SIGINT, then
-SIGKILL after a bounded wait), then the plant.
+runs in its own process group and dies with gs (quadsil.supervise), so gs decides the
+shutdown order: autopilot first (SIGTERM, then SIGKILL after a bounded wait), then the
+plant; SIGINT, SIGTERM and SIGHUP of gs stop both, and a gs killed with -9 takes them along.
+Before anything starts, a port the children would bind that is taken, or a log folder held
+by a running stack (its `.lock`), is refused: a second `gs sitl` never clobbers the first.
 
 Several vehicles (`gs sitl --vehicles N`, `Fleet`): N such pairs with PX4 SITL's instance
 offsets (`SitlConfig.instance(i)`): plant port, API port, the autopilot's own GCS and API
@@ -16,16 +19,16 @@ cannot touch; a formation puts them apart with the trajectory's origin (`gs form
 
 from __future__ import annotations
 
-import os
+import math
 import re
-import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from quadsil import wire
+from groundstation.link import GsError
+from quadsil import supervise, wire
 
 
 @dataclass
@@ -143,33 +146,26 @@ def autopilot_flags(python: str) -> set[str]:
 
 
 class Child:
+    """`python <args>` with its output in log_path, supervised (quadsil.supervise)."""
+
     def __init__(self, name: str, args: list[str], python: str, log_path: Path) -> None:
         self.name = name
         self.log_path = log_path
         self._log = open(log_path, "w")  # noqa: SIM115 (closed in stop())
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-        self.p = subprocess.Popen(
+        self.p = supervise.spawn(
             [python, *args],
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            start_new_session=True,
+            env=supervise.python_env(),
         )
 
     def alive(self) -> bool:
         return self.p.poll() is None
 
     def stop(self, timeout_s: float = 10.0) -> int:
-        if self.p.poll() is None:
-            try:
-                self.p.send_signal(signal.SIGINT)
-                self.p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(5)
+        code = supervise.stop(self.p, timeout_s)
         self._log.close()
-        return self.p.returncode
+        return code
 
     def tail(self, n: int = 15) -> str:
         try:
@@ -178,30 +174,58 @@ class Child:
             return ""
 
 
+class SitlBusy(GsError):
+    """The stack cannot start: a port or the log folder is in use (says which)."""
+
+
 class Sitl:
     """Both processes; use as a context manager (stops both on exit, whatever happened)."""
 
     def __init__(self, cfg: SitlConfig) -> None:
         self.cfg = cfg
         self.children: list[Child] = []
+        self._lock = supervise.RunLock(cfg.log_dir)
+
+    def ports(self) -> list[supervise.Port]:
+        """The loopback ports the children bind (the GCS port is the ground station's)."""
+        c = self.cfg
+        out = [
+            supervise.Port("udp", c.plant_port, "simplant HIL"),
+            supervise.Port("udp", c.vehicle_gcs_port, "autopilot GCS"),
+            supervise.Port("tcp", c.zenoh_port, "autopilot zenoh"),
+        ]
+        if c.api_port is not None:
+            out.append(supervise.Port("udp", c.api_bind_port or 14580, "autopilot API"))
+        return out
 
     def start(self) -> Sitl:
-        self.cfg.log_dir.mkdir(parents=True, exist_ok=True)
-        plant = Child(
-            "simplant",
-            self.cfg.simplant_args(),
-            self.cfg.python,
-            self.cfg.log_dir / "simplant.log",
-        )
-        self.children.append(plant)
-        time.sleep(0.3)  # the plant's socket is bound before the autopilot's first datagram
-        ap = Child(
-            "autopilot",
-            self.cfg.autopilot_args(),
-            self.cfg.python,
-            self.cfg.log_dir / "autopilot.log",
-        )
-        self.children.append(ap)
+        """Refuse a held log folder or a taken port (SitlBusy), then start both children."""
+        why = self._lock.acquire()
+        if why is None:
+            why = supervise.refuse_busy(self.ports())
+            if why is not None:
+                self._lock.release()
+        if why is not None:
+            raise SitlBusy(why)
+        try:
+            plant = Child(
+                "simplant",
+                self.cfg.simplant_args(),
+                self.cfg.python,
+                self.cfg.log_dir / "simplant.log",
+            )
+            self.children.append(plant)
+            time.sleep(0.3)  # the plant's socket is bound before the autopilot's first datagram
+            ap = Child(
+                "autopilot",
+                self.cfg.autopilot_args(),
+                self.cfg.python,
+                self.cfg.log_dir / "autopilot.log",
+            )
+            self.children.append(ap)
+        except BaseException:
+            self.stop()
+            raise
         return self
 
     def dead(self) -> Child | None:
@@ -215,6 +239,7 @@ class Sitl:
         for c in reversed(self.children):  # autopilot first, then the plant
             codes[c.name] = c.stop()
         self.children = []
+        self._lock.release()
         return codes
 
     def __enter__(self) -> Sitl:
@@ -309,9 +334,9 @@ class Fleet:
 def wait_fleet_ready(fleet: Fleet, timeout_s: float) -> None:
     """Every vehicle's heartbeat on the one GCS port, then each estimator healthy (zenoh);
     a dead child fails at once with its log's tail."""
-    from groundstation.demo import wait_healthy
     from groundstation.formation import FleetLink
-    from groundstation.link import GsError, NoVehicle
+    from groundstation.link import NoVehicle
+    from groundstation.ready import wait_healthy
 
     def check_dead() -> None:
         d = fleet.dead()
@@ -343,17 +368,12 @@ def run_fleet(cfg: SitlConfig, vehicles: int, ready_timeout_s: float,
               duration_s: float | None, console) -> dict[int, dict[str, int]]:  # fmt: skip
     """`gs sitl --vehicles N`: start, wait until all are ready, print the table, run until
     Ctrl-C / SIGTERM / duration_s, stop all."""
-    import math
-
     from rich.table import Table
 
-    from groundstation.link import GsError
-    from groundstation.watch import sigterm_as_interrupt
-
     fleet = Fleet(cfg, vehicles)
-    # SIGTERM as Ctrl-C from the first child on: the children run in sessions of their own,
-    # so a plain SIGTERM exit would leave them running
-    with sigterm_as_interrupt():
+    # SIGTERM/SIGHUP as Ctrl-C from the first child on: the children run in process groups
+    # of their own, so the `finally` below must run
+    with supervise.parent_signals_as_interrupt():
         try:
             fleet.start()
             console.print(
@@ -382,5 +402,40 @@ def run_fleet(cfg: SitlConfig, vehicles: int, ready_timeout_s: float,
             pass
         finally:
             codes = fleet.stop()
+    console.print(f"stopped: {codes}")
+    return codes
+
+
+def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, console):
+    """`gs sitl`: start, wait until ready, print the endpoints, run until Ctrl-C / SIGTERM /
+    SIGHUP / duration_s (wall seconds), stop both; the exit codes."""
+    from rich.table import Table
+
+    from groundstation.ready import dead_error, wait_ready
+
+    sitl = Sitl(cfg)
+    with supervise.parent_signals_as_interrupt():
+        try:
+            sitl.start()
+            console.print(
+                f"starting simplant + autopilot "
+                f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}"
+            )
+            wait_ready(sitl, ready_timeout_s)
+            t = Table(title="SIL stack ready", show_header=False)
+            for k, v in sitl.endpoints().items():
+                t.add_row(k, v)
+            console.print(t)
+            console.print("Ctrl-C stops both processes.")
+            end = math.inf if duration_s is None else time.monotonic() + duration_s
+            while time.monotonic() < end:
+                err = dead_error(sitl)
+                if err is not None:
+                    raise err
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            codes = sitl.stop()
     console.print(f"stopped: {codes}")
     return codes

@@ -23,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from quadsil import supervise
+from quadsil.supervise import free_port
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 
@@ -56,12 +59,6 @@ class SilRun:
         return float(self.t[-1]) / wall if wall > 0 else math.inf
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run_sil(
     scenario: str = "paper",
     params: str | Path | None = HERE / "paper_truth.toml",
@@ -76,7 +73,7 @@ def run_sil(
 ) -> SilRun:
     """Fly `scenario` for `duration_s` simulated seconds through both processes (lockstep)."""
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-    pp = _free_port(socket.SOCK_DGRAM)
+    pp = free_port(socket.SOCK_DGRAM)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "plant.csv"
         plant_cmd = [
@@ -95,28 +92,25 @@ def run_sil(
         if controller:
             ap_cmd += ["--controller", controller]
         if zenoh:
-            ap_cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"]
+            ap_cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"]
         else:
             ap_cmd += ["--no-zenoh"]
         ap_cmd += extra_autopilot or []
         t0 = time.monotonic()
-        plant = subprocess.Popen(plant_cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                                 stderr=subprocess.STDOUT, text=True)  # fmt: skip
-        ap = subprocess.Popen(ap_cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        # supervised children: own process group, die with this process (quadsil.supervise)
+        plant, ap = (
+            supervise.spawn(
+                cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+            )
+            for cmd in (plant_cmd, ap_cmd)
+        )
         try:
             plant_out, _ = plant.communicate(timeout=timeout_s)
             wall = time.monotonic() - t0
         finally:
-            if plant.poll() is None:
-                plant.kill()
-                plant.communicate(timeout=5)
-            ap.send_signal(signal.SIGINT)
-            try:
-                ap_out, _ = ap.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                ap.kill()
-                ap_out, _ = ap.communicate(timeout=5)
+            if plant.poll() is None:  # a deadlock: the timeout above
+                plant_out = supervise.finish(plant, 0.0, signal.SIGKILL)
+            ap_out = supervise.finish(ap, 10.0, signal.SIGINT)
         if plant.returncode != 0:
             raise RuntimeError(f"simplant exited {plant.returncode}:\n{plant_out}\n{ap_out}")
         with log.open() as f:

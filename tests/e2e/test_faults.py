@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadsil import signing
+from quadsil import signing, supervise
 from quadsil.faultproxy import FaultProxy, Faults, ProxyStats
 from tests.conftest import free_tcp_port, free_udp_port
 from tests.support.params import write_params
@@ -94,7 +94,7 @@ def run_lockstep(
     plant_port = free_udp_port()
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "plant.csv"
-        plant = subprocess.Popen(
+        plant = supervise.spawn(
             [sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{plant_port}",
              "--scenario", "paper", "--rate", f"{RATE_HZ:g}", "--duration", f"{duration_s:g}",
              "--lockstep-timeout", f"{lockstep_timeout_s:g}", "--log", str(log), *plant_args],
@@ -105,7 +105,7 @@ def run_lockstep(
         ).start()  # fmt: skip
         if outage_at_step is not None:
             _outage_when(proxy, outage_at_step, outage_s)
-        ap = subprocess.Popen(
+        ap = supervise.spawn(
             [sys.executable, "-m", "autopilot", "--plant", f"udpout:127.0.0.1:{proxy.port}",
              "--gcs", "none", "--api", "none", "--no-zenoh", "--rate", f"{RATE_HZ:g}",
              "--params", str(PAPER_TRUTH), *ap_args],
@@ -117,14 +117,8 @@ def run_lockstep(
             wall = time.monotonic() - t0
         finally:
             if plant.poll() is None:
-                plant.kill()
-                plant_out, _ = plant.communicate(timeout=5)
-            ap.send_signal(signal.SIGINT)
-            try:
-                ap_out, _ = ap.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                ap.kill()
-                ap_out, _ = ap.communicate(timeout=5)
+                plant_out = supervise.finish(plant, 0.0, signal.SIGKILL)
+            ap_out = supervise.finish(ap, 10.0, signal.SIGINT)
             proxy.stop()
         output = f"--- simplant\n{plant_out}\n--- autopilot\n{ap_out}"
         assert plant.returncode == 0, output

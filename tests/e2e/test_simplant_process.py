@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadsil import wire
+from quadsil import supervise, wire
 from quadsil.frames import GeoOrigin, quat_ned_frd_from_internal
 from tests.conftest import free_udp_port
 
@@ -67,7 +67,7 @@ class Proc:
 
     def __init__(self, port: int, *args: str) -> None:
         env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
+        self.proc = supervise.spawn(
             [sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{port}", *args],
             cwd=REPO,
             env=env,

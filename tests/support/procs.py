@@ -20,6 +20,8 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil
 
+from quadsil import supervise
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -42,11 +44,11 @@ class Proc:
         runs it through a wrapper that execs it (`ip netns exec NS`), so signals still reach
         the program."""
         self.name = name
-        full_env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **(env or {}))
-        self.p = subprocess.Popen(
+        # supervised (quadsil.supervise): its own process group, dies with the test run
+        self.p = supervise.spawn(
             [*(prefix or []), sys.executable, *(["-m"] if module else []), *args],
             cwd=cwd or ROOT,
-            env=full_env,
+            env=supervise.python_env(**(env or {})),
             stdin=subprocess.PIPE if stdin else None,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -69,13 +71,8 @@ class Proc:
         return self.p.poll() is None
 
     def stop(self, timeout: float = 10.0) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGINT)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(5)
+        """SIGINT (a terminal's Ctrl-C) to its group, bounded wait, then SIGKILL."""
+        supervise.stop(self.p, timeout, signal.SIGINT)
         self._t.join(2)
         return self.p.returncode
 
