@@ -21,6 +21,10 @@ from collections.abc import Sequence
 from quadsil import wire
 from quadsil.tomlconfig import ConfigError
 
+# The program's default starts on the ground, so bare `simplant` + bare `autopilot` can arm and
+# take off; the Python API's default (`Plant.from_files(scenario=None)`) stays the paper's.
+DEFAULT_SCENARIO = "hover"
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -49,7 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="RK4 rate, a multiple of --rate (default: the scenario's, 1000)",
     )
     p.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle TOML or name")
-    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML or name")
+    p.add_argument(
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        metavar="FILE",
+        help=f"scenario TOML or name (default {DEFAULT_SCENARIO}: at rest on the ground at home, "
+        "as PX4 SITL starts; the paper's air start: paper)",
+    )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="noise/gust seed (0)")
     p.add_argument("--ideal", action="store_true", help="no noise, uncertainty or disturbances")
     p.add_argument(
