@@ -22,63 +22,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
-Vec3 = tuple[float, float, float]
-State = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
-Inputs = tuple[float, float, float, float]
-DisturbanceFn = Callable[[float], tuple[Vec3, Vec3]]  # t_s -> (D_t m/s^2, D_tau rad/s^2)
-
-ZERO3: Vec3 = (0.0, 0.0, 0.0)
+from simplant.model_params import (  # noqa: F401  (re-exported: simplant.model.X stays valid)
+    ZERO3,
+    DisturbanceFn,
+    Inputs,
+    ModelParams,
+    State,
+    Vec3,
+    make_params,
+)
+from simplant.rigid_body import derivative_rigid_body
 
 _sin, _cos = math.sin, math.cos
-
-
-@dataclass(frozen=True, slots=True)
-class ModelParams:
-    """Flattened, precomputed constants of one model (what the derivative reads).
-
-    kd_* = k_d / m (1/s^2) and keta_* = k_eta / J (1/s^2): zero when uncertainty is off.
-    """
-
-    mass_kg: float = 0.8
-    gravity_mps2: float = 9.81
-    jx: float = 0.01567
-    jy: float = 0.01567
-    jz: float = 0.01567
-    arm_length_m: float = 0.2
-    kd_x: float = 0.0
-    kd_y: float = 0.0
-    kd_z: float = 0.0
-    keta_x: float = 0.0
-    keta_y: float = 0.0
-    keta_z: float = 0.0
-    rigid_body: bool = False
-
-
-def make_params(vehicle, uncertainty=None) -> ModelParams:
-    """ModelParams from a `VehicleParams` and an optional `UncertaintyParams` (None/disabled:
-    no uncertainty terms)."""
-    m = vehicle.mass_kg
-    jx, jy, jz = vehicle.inertia_kgm2
-    on = uncertainty is not None and uncertainty.enabled
-    kd = uncertainty.k_d if on else ZERO3
-    ke = uncertainty.k_eta if on else ZERO3
-    return ModelParams(
-        mass_kg=m,
-        gravity_mps2=vehicle.gravity_mps2,
-        jx=jx,
-        jy=jy,
-        jz=jz,
-        arm_length_m=vehicle.arm_length_m,
-        kd_x=kd[0] / m,
-        kd_y=kd[1] / m,
-        kd_z=kd[2] / m,
-        keta_x=ke[0] / jx,
-        keta_y=ke[1] / jy,
-        keta_z=ke[2] / jz,
-        rigid_body=vehicle.kinematics == "rigid_body",
-    )
 
 
 def thrust_axis(phi: float, theta: float, psi: float) -> Vec3:
@@ -123,8 +79,6 @@ def derivative_paper(s: State, u: Inputs, p: ModelParams, d_t: Vec3, d_tau: Vec3
 def derivative(s: State, u: Inputs, p: ModelParams, d_t: Vec3, d_tau: Vec3) -> State:
     """s_dot for whichever kinematics `p` selects."""
     if p.rigid_body:
-        from simplant.rigid_body import derivative_rigid_body
-
         return derivative_rigid_body(s, u, p, d_t, d_tau)
     return derivative_paper(s, u, p, d_t, d_tau)
 
@@ -132,8 +86,6 @@ def derivative(s: State, u: Inputs, p: ModelParams, d_t: Vec3, d_tau: Vec3) -> S
 def derivative_fn(p: ModelParams) -> Callable[[State, Inputs, ModelParams, Vec3, Vec3], State]:
     """The derivative function for `p` (resolve once, call many times)."""
     if p.rigid_body:
-        from simplant.rigid_body import derivative_rigid_body
-
         return derivative_rigid_body
     return derivative_paper
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from simplant.model import Inputs, ModelParams, State, Vec3
+from simplant.model_params import Inputs, ModelParams, State, Vec3
 
 _sin, _cos = math.sin, math.cos
 

@@ -1,4 +1,4 @@
-"""docs/wire-contract.md says what quadsil/wire.py and simplant/hil.py do: same numbers."""
+"""docs/wire-contract.md says what quadsil/wire.py and simplant/hil/ do: same numbers."""
 
 from __future__ import annotations
 
