@@ -3,6 +3,11 @@
     simplant --link udpin:127.0.0.1:4560 [--realtime] [--rate HZ] [--physics-rate HZ]
              [--vehicle FILE] [--scenario FILE] [--seed N] [--ideal] [--duration S]
              [--lockstep-timeout S] [--spin-us US] [--log FILE] [--signing-key FILE]
+             [--actuators wrench|quad_x] [--freerun-until-answer] [--time-origin-us US]
+    simplant --px4 [--instance I] ...   # PX4 SITL's simulator (docs/px4.md)
+
+`--link` takes udpin:/udpout: (datagrams), tcpin:HOST:PORT (a TCP server, one client at a
+time: PX4's simulator link) and tcp:/serial: (via pymavlink: `/dev/ttyUSB0:921600`).
 
 Prints one status line on start, the link counters as one JSON line at exit; SIGINT/SIGTERM
 stop it cleanly (exit 0). A bad vehicle/scenario file or option exits 2 with 'file: key:
@@ -21,6 +26,9 @@ from collections.abc import Sequence
 from quadsil import wire
 from quadsil.tomlconfig import ConfigError
 
+PX4_RATE_HZ = 250.0  # what PX4 SITL works with as shipped (IMU_INTEG_RATE 250)
+PX4_TIME_ORIGIN_US = 1_000_000  # PX4's clock is set from time_usec; 0 would mean "unset"
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -37,9 +45,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--instance", type=int, default=0, metavar="I", help="PX4 SITL instance: port 4560+I"
     )
+    p.add_argument(
+        "--px4",
+        action="store_true",
+        help="serve PX4 SITL (none_iris): tcpin on 4560+instance, vehicle quad_x, scenario "
+        "hover, 250 Hz, free-run until PX4's first answer, time from 1 s (each one overridable)",
+    )
     p.add_argument("--realtime", action="store_true", help="step on the wall clock")
     p.add_argument(
-        "--rate", type=float, default=500.0, metavar="HZ", help="HIL exchange rate (500)"
+        "--rate", type=float, default=None, metavar="HZ", help="HIL exchange rate (500; --px4 250)"
+    )
+    p.add_argument(
+        "--actuators",
+        choices=("wrench", "quad_x"),
+        default=None,
+        help="how controls[0..3] drive the vehicle (default: the vehicle file's actuators.mode)",
+    )
+    p.add_argument(
+        "--freerun-until-answer",
+        action="store_true",
+        help="lockstep: step with zero inputs, one step per period of wall time, until the "
+        "peer's first answer (PX4 boots silently)",
+    )
+    p.add_argument(
+        "--time-origin-us",
+        type=int,
+        default=None,
+        metavar="US",
+        help="time_usec of step 0 (0; --px4 1000000: PX4 reads 0 as unset)",
     )
     p.add_argument(
         "--physics-rate",
@@ -95,7 +128,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.link is None:
         if not 0 <= args.instance <= 253:
             return _fail("--instance must be in 0..253", 2)
-        args.link = f"udpin:127.0.0.1:{wire.PLANT_PORT + args.instance}"
+        scheme = "tcpin" if args.px4 else "udpin"
+        args.link = f"{scheme}:127.0.0.1:{wire.PLANT_PORT + args.instance}"
+    if args.px4:
+        args.vehicle = args.vehicle or "quad_x"
+        args.scenario = args.scenario or "hover"
+        args.rate = PX4_RATE_HZ if args.rate is None else args.rate
+        args.freerun_until_answer = True
+        if args.time_origin_us is None:
+            args.time_origin_us = PX4_TIME_ORIGIN_US
+    args.rate = 500.0 if args.rate is None else args.rate
+    args.time_origin_us = args.time_origin_us or 0
+    if args.time_origin_us < 0:
+        return _fail(f"--time-origin-us: must be >= 0, got {args.time_origin_us}")
     if not (0.0 <= args.spin_us <= wire.SPIN_MAX_US):  # NaN fails too
         return _fail(f"--spin-us: must be in [0, {wire.SPIN_MAX_US:g}], got {args.spin_us}")
     for name in ("rate", "physics_rate", "duration", "lockstep_timeout"):
@@ -130,6 +175,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         duration_s=args.duration,
         log_path=args.log,
         spin_s=args.spin_us * 1e-6,
+        freerun_until_answer=args.freerun_until_answer,
+        time_origin_us=args.time_origin_us,
+        actuators=args.actuators,
     )
     server = HilServer(plant, config)
     if args.signing_key is not None:
@@ -151,10 +199,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _on_signal)
 
     mode = "realtime" if args.realtime else f"lockstep (timeout {args.lockstep_timeout:g} s)"
+    if args.freerun_until_answer and not args.realtime:
+        mode += ", free-run until the first answer"
     print(
         f"simplant: link {args.link} (bound {_addr(server.local_address)}), mode {mode}, "
         f"rate {args.rate:g} Hz, physics {plant.physics_rate_hz:g} Hz ({substeps} substeps), "
-        f"vehicle {plant.vehicle.name}, scenario {plant.scenario.name}, seed {args.seed}"
+        f"vehicle {plant.vehicle.name} (actuators {server.actuators.mode}), "
+        f"scenario {plant.scenario.name}, seed {args.seed}"
         f"{', ideal' if args.ideal else ''}",
         flush=True,
     )
@@ -171,8 +222,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"simplant: stopped at t = {t_s:.3f} s after {s['steps']} steps, "
         f"{s['resends']} resends, {s['stale_controls']} stale, "
-        f"{s['nonfinite_controls']} non-finite, {s['malformed']} malformed, "
-        f"{s['late_steps']} late",
+        f"{s['nonfinite_controls']} non-finite, {s['rejected_motor_commands']} rejected, "
+        f"{s['malformed']} malformed, {s['late_steps']} late, {s['disconnects']} disconnects",
         flush=True,
     )
     print("simplant: stats " + json.dumps(s, allow_nan=False, default=str), flush=True)

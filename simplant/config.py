@@ -42,6 +42,34 @@ def _nonneg(unit: str, doc: str = "") -> dict:
 # --------------------------------------------------------------------------------------------
 # vehicle
 # --------------------------------------------------------------------------------------------
+ActuatorMode = Literal["wrench", "quad_x"]
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorParams:
+    """How HIL_ACTUATOR_CONTROLS drive the vehicle (`simplant --actuators` overrides `mode`).
+
+    "wrench": controls[0..3] = (u1 / thrust_max_n, FRD moments / moment_max), quadsil's own.
+    "quad_x": controls[0..3] = motors 1..4 in [0, 1], PX4's quad-x order and geometry from
+    arm_length_m (`simplant.motors`); the px4/ parameter files are generated from these.
+    """
+
+    mode: ActuatorMode = field(default="wrench", metadata=spec(doc="wrench or quad_x"))
+    motor_thrust_max_n: float = field(
+        default=2.25, metadata=_pos("N", "quad_x: one motor's thrust at command 1")
+    )
+    yaw_moment_m: float = field(
+        default=0.05, metadata=_nonneg("N m/N", "quad_x: rotor drag torque per N of thrust")
+    )
+    thrust_curve_factor: float = field(
+        default=0.0,
+        metadata=spec(min=0.0, max=1.0, doc="quad_x: f in T/Tmax = f u^2 + (1-f) u (THR_MDL_FAC)"),
+    )
+    time_constant_s: float = field(
+        default=0.0, metadata=spec(min=0.0, max=1.0, unit="s", doc="quad_x: motor lag, 0 = none")
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class VehicleParams:
     """The airframe: the paper's model parameters and the actuator limits."""
@@ -66,6 +94,7 @@ class VehicleParams:
             "eta_dot = W(eta) Omega"
         ),
     )
+    actuators: ActuatorParams = field(default_factory=ActuatorParams)
 
 
 # --------------------------------------------------------------------------------------------

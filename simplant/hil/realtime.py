@@ -12,7 +12,7 @@ import math
 import sys
 from typing import TYPE_CHECKING
 
-from simplant.hil.actuators import ZERO_INPUTS, Actuators
+from simplant.hil.actuators import Actuators
 from simplant.hil.transports import DRAIN_MAX
 
 if TYPE_CHECKING:
@@ -75,23 +75,21 @@ def run_realtime(srv: HilServer) -> None:
                 c.controls += 1
                 latest, latest_at = a, now
                 if not stepped and a.time_usec == t_usec:
-                    srv.last_actuators = a
-                    srv._advance(a.inputs, a.armed)
+                    srv._apply(a)
                     packets = srv._encode(srv.k)
                     stepped = True
         if srv._stop:
             return
         if not stepped:
             if latest is not None and clock() - latest_at <= stale_s:
-                u, armed = latest.inputs, latest.armed
+                srv._apply(latest)
             else:
-                u, armed = ZERO_INPUTS, False  # the autopilot is silent or gone
+                srv._apply(None)  # the autopilot is silent or gone: zero inputs
+                srv.last_actuators = latest
                 if latest is None:
                     c.startup_steps += 1  # no controls yet: the autopilot is starting
                 else:
                     c.zero_input_steps += 1
-            srv.last_actuators = latest
-            srv._advance(u, armed)
             packets = srv._encode(srv.k)
 
 

@@ -19,13 +19,13 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from quadsil import frames, signing, wire
-from simplant.hil.actuators import Actuators, Inputs, decode_actuators
+from simplant.hil.actuators import ActuatorInterpreter, Actuators, Inputs
 from simplant.hil.encoding import Encoder
 from simplant.hil.lockstep import run_lockstep
 from simplant.hil.parsing import MSG_ACTUATORS, DatagramParser
 from simplant.hil.realtime import run_realtime
 from simplant.hil.stats import HilCounters
-from simplant.hil.transports import MavutilTransport, UdpTransport, open_transport
+from simplant.hil.transports import Transport, open_transport
 
 
 class PlantLike(Protocol):
@@ -51,6 +51,12 @@ class HilConfig:
     # blocking in select(). Saves the wake-up (~30-40 us) on each exchange when each process
     # has a core of its own; burns that core otherwise. 0 = off (the default).
     spin_s: float = 0.0
+    # PX4's boot: until the peer's first answer, send a step every period of wall time and
+    # take it with zero inputs (PX4 answers nothing while it boots; re-sending one step would
+    # deadlock it). Again after each new stream client. Off: strict lockstep from step 0.
+    freerun_until_answer: bool = False
+    time_origin_us: int = 0  # time_usec of step 0 (PX4 reads 0 as "unset": use > 0 for it)
+    actuators: str | None = None  # "wrench" or "quad_x"; None: the vehicle file's
 
     def validate(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
@@ -63,6 +69,10 @@ class HilConfig:
             raise ValueError(
                 f"spin must be in [0, {wire.SPIN_MAX_US * 1e-6:g}] s, got {self.spin_s}"
             )
+        if not 0 <= self.time_origin_us < 2**62:
+            raise ValueError(f"time origin must be >= 0 us, got {self.time_origin_us}")
+        if self.actuators not in (None, "wrench", "quad_x"):
+            raise ValueError(f"actuators must be wrench or quad_x, got {self.actuators!r}")
 
 
 LOG_FLUSH_S = 0.5  # the CSV log reaches the disk at least this often (wall seconds)
@@ -124,7 +134,12 @@ class HilServer:
         self.dt_s = 1.0 / self.config.rate_hz
         p_us = 1e6 / self.config.rate_hz
         self._period_us_int = int(p_us) if p_us == int(p_us) else 0
-        self.transport: UdpTransport | MavutilTransport | None = None
+        self.transport: Transport | None = None
+        vehicle = getattr(plant, "vehicle", None)
+        mode = self.config.actuators or getattr(
+            getattr(vehicle, "actuators", None), "mode", "wrench"
+        )
+        self.actuators = ActuatorInterpreter(mode, vehicle)
         self._stop = False
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -151,6 +166,7 @@ class HilServer:
     def open(self) -> HilServer:
         if self.transport is None:
             self.transport = open_transport(self.config.link)
+            self.parser.stream = self.transport.stream
         if self.config.log_path and self._log is None:
             self._log = open(self.config.log_path, "w", buffering=1 << 16)  # noqa: SIM115
             self._log.write(",".join(LOG_COLUMNS) + "\n")
@@ -186,6 +202,7 @@ class HilServer:
         self.plant.reset()
         self.state = _plant_state(self.plant)
         self.k = 0
+        self.actuators.reset()
         self._reset_pending = True
         self.encoder.reset_counter += 1
         self._stop = False
@@ -218,10 +235,10 @@ class HilServer:
 
     # --- helpers -----------------------------------------------------------------------
     def time_usec(self, k: int) -> int:
-        """Simulation time of exchange step k, us, from 0."""
+        """Wire time of exchange step k, us: `time_origin_us` (default 0) + k periods."""
         if self._period_us_int:
-            return k * self._period_us_int
-        return round(k * 1e6 / self.config.rate_hz)
+            return self.config.time_origin_us + k * self._period_us_int
+        return self.config.time_origin_us + round(k * 1e6 / self.config.rate_hz)
 
     def _steps_limit(self) -> int | None:
         d = self.config.duration_s
@@ -241,6 +258,11 @@ class HilServer:
             time.sleep(min(timeout_s, 0.001))
             return True
         fds = [tr.fd, self._wake_r]
+        if getattr(tr, "pending", False):  # a TCP client's backlog: flush as it drains
+            with contextlib.suppress(OSError, ValueError):
+                if select.select([], [tr.fd], [], 0.0)[1]:
+                    tr.flush()
+            timeout_s = min(timeout_s, 0.001)
         try:
             if self._spin_until:  # lockstep spin window: poll without sleeping
                 t_spin = time.perf_counter()
@@ -256,13 +278,18 @@ class HilServer:
         return bool(r)
 
     def _wait_for_peer(self) -> bool:
-        """Until the first valid MAVLink frame arrives (the autopilot speaks first)."""
+        """Until the first valid MAVLink frame arrives (the autopilot speaks first), or a
+        stream client connects (PX4 speaks first too, but need not)."""
+        tr = self.transport
         while not self._stop:
             if not self._wait(1.0):
                 continue
             while not self._stop:
-                data = self.transport.recv()
+                data = tr.recv()
                 if data is None:
+                    if tr.stream and tr.peer is not None:
+                        self.parser.reset()
+                        return True
                     break
                 if self._handle_datagram(data, None) is not None or self.transport.peer:
                     return True
@@ -292,12 +319,14 @@ class HilServer:
                 c.stale_controls += 1
                 continue
             try:
-                a = decode_actuators(m)
+                a = self.actuators.decode(m)
             except Exception:
                 c.malformed += 1
                 continue
             if a.nonfinite:
                 c.nonfinite_controls += 1
+            if a.rejected:
+                c.rejected_motor_commands += 1
             found = a
         return found
 
@@ -317,6 +346,11 @@ class HilServer:
         return self.encoder.step_frames(
             self.time_usec(k), self.state, sensors, self.home, self.gravity_mps2, reset
         )
+
+    def _apply(self, a: Actuators | None) -> None:
+        """Take step k with the controls `a` (None: zero inputs, disarmed)."""
+        self.last_actuators = a
+        self._advance(*self.actuators.step_inputs(a, self.dt_s))
 
     def _advance(self, u: Inputs, armed: bool) -> None:
         before = self.state

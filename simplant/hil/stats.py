@@ -68,6 +68,7 @@ class HilCounters:
     controls: int = 0  # HIL_ACTUATOR_CONTROLS accepted
     stale_controls: int = 0  # ignored: wrong/old time_usec (lockstep), reordered (real time)
     nonfinite_controls: int = 0  # messages with NaN/inf among controls[0..3] (read as 0)
+    rejected_motor_commands: int = 0  # quad_x: NaN/inf or outside [0, 1]; last ones held
     malformed: int = 0  # bad CRC, bad prefix, truncated, unknown id
     other_messages: int = 0  # valid MAVLink we do not use (HEARTBEAT, ...)
     late_steps: int = 0  # real time: sent more than half a period after the deadline
@@ -75,6 +76,9 @@ class HilCounters:
     startup_steps: int = 0  # real time: zero inputs before the first controls arrived
     peer_changes: int = 0  # the peer's address changed (autopilot restarted)
     foreign_datagrams: int = 0  # valid MAVLink from someone else while the peer is alive
+    disconnects: int = 0  # stream links: the client went away (the plant waits for the next)
+    freerun_steps: int = 0  # lockstep: taken unanswered with zero inputs while the peer boots
+    answer_waits: int = 0  # lockstep, stream links: lockstep_timeout_s passed unanswered
     round_trip: LatencyStats = field(default_factory=LatencyStats)  # HIL_SENSOR -> controls
     step_lag: LatencyStats = field(default_factory=LatencyStats)  # real time: send - deadline
     stepping_wall_s: float = 0.0  # wall time from the first step sent to the last one taken
@@ -89,6 +93,7 @@ class HilCounters:
                 "controls",
                 "stale_controls",
                 "nonfinite_controls",
+                "rejected_motor_commands",
                 "malformed",
                 "other_messages",
                 "late_steps",
@@ -96,6 +101,9 @@ class HilCounters:
                 "startup_steps",
                 "peer_changes",
                 "foreign_datagrams",
+                "disconnects",
+                "freerun_steps",
+                "answer_waits",
             )
         }
         d["stepping_wall_s"] = round(self.stepping_wall_s, 6)
