@@ -1,5 +1,9 @@
 """Vehicle commands on top of `VehicleLink`: each sends, waits for the ACK and checks it.
 
+Each speaks the vehicle's dialect (`groundstation.dialects`, chosen by HEARTBEAT.autopilot):
+PX4 (and quadsil's autopilot) or ArduPilot; a command a vehicle cannot do raises
+`dialects.Unsupported` (exit 2) before anything is sent.
+
 User frame for positions (`goto`, trajectories, waypoints, offboard): X north, Y east in metres
 from home, Z up in metres above home. MAVLink carries local NED (z down) or geodetic
 coordinates; the conversion is `quadsil.frames` (GeoOrigin from HOME_POSITION), nowhere else.
@@ -11,8 +15,8 @@ import math
 import time
 from dataclasses import dataclass
 
+from groundstation import dialects
 from groundstation.link import GsError, Rejected, UsageError, VehicleLink
-from quadsil import px4modes
 from quadsil.frames import GeoOrigin
 
 MAV_CMD_NAV_LAND = 21
@@ -41,13 +45,22 @@ def is_armed(hb) -> bool:
 
 
 def mode_name(hb) -> str:
-    m = px4modes.decode(hb.custom_mode)
-    return m.name if m is not None else f"custom 0x{hb.custom_mode:08x}"
+    """The HEARTBEAT's mode in its autopilot's names (PX4 "AUTO.LOITER", ArduPilot "GUIDED")."""
+    return dialects.mode_name(hb)
+
+
+def current_mode(link: VehicleLink) -> str:
+    hb = link.last.get("HEARTBEAT") or link.wait_heartbeat()
+    return mode_name(hb)
 
 
 def arm(link: VehicleLink, force: bool = False, wait_s: float = 0.0):
     """Arm; with wait_s > 0, retry a rejected arm (pre-arm checks still failing, e.g. the
-    estimator converging) until accepted or wait_s has passed."""
+    estimator converging) until accepted or wait_s has passed. ArduPilot is put in GUIDED
+    first (its takeoff mode) unless it already is in a mode that flies from gs."""
+    d = dialects.of(link)
+    if d.arm_mode is not None and current_mode(link) not in (d.arm_mode, "LOITER", "AUTO"):
+        set_mode(link, d.arm_mode)
     end = time.monotonic() + wait_s
     while True:
         res = link.command_long(MAV_CMD_COMPONENT_ARM_DISARM, [1, ARM_FORCE_MAGIC if force else 0])
@@ -95,14 +108,32 @@ def home(link: VehicleLink, timeout_s: float = 1.5) -> GeoOrigin:
     return GeoOrigin(lat, lon, alt)
 
 
+def home_local_ned(link: VehicleLink) -> tuple[float, float, float]:
+    """Home in the vehicle's local NED frame (HOME_POSITION x, y, z; PX4's local origin is
+    where its estimator started, ~0.5 m from home in SIH). (0, 0, 0) when it sends none."""
+    m = link.last.get("HOME_POSITION")
+    if m is None:
+        m = link.request_message(MSG_ID_HOME_POSITION, "HOME_POSITION", 1.5)
+    if m is None or not all(math.isfinite(v) for v in (m.x, m.y, m.z)):
+        return (0.0, 0.0, 0.0)
+    return (float(m.x), float(m.y), float(m.z))
+
+
 def takeoff(link: VehicleLink, alt_m: float | None):
-    """Take off to alt_m above home (None: the vehicle's MIS_TAKEOFF_ALT)."""
-    amsl = math.nan
-    if alt_m is not None:
-        if not math.isfinite(alt_m) or alt_m <= 0:
-            raise UsageError(f"takeoff altitude must be > 0 m, got {alt_m}")
-        amsl = home(link).alt_m + alt_m
-    params = [0, 0, 0, math.nan, math.nan, math.nan, amsl]
+    """Take off to alt_m above home (None: the vehicle's default, PX4's MIS_TAKEOFF_ALT).
+    PX4: NAV_TAKEOFF with an AMSL altitude. ArduPilot: in GUIDED, with the altitude relative
+    to home."""
+    if alt_m is not None and (not math.isfinite(alt_m) or alt_m <= 0):
+        raise UsageError(f"takeoff altitude must be > 0 m, got {alt_m}")
+    d = dialects.of(link)
+    link.takeoff_alt_m = alt_m if alt_m is not None else d.default_takeoff_alt_m
+    if d.takeoff_amsl:
+        z = math.nan if alt_m is None else home(link).alt_m + alt_m
+    else:
+        z = float(link.takeoff_alt_m)
+        if current_mode(link) != d.arm_mode:
+            set_mode(link, d.arm_mode)
+    params = [0, 0, 0, math.nan if d.takeoff_amsl else 0.0, math.nan, math.nan, z]
     return link.require(link.command_long(MAV_CMD_NAV_TAKEOFF, params), "takeoff")
 
 
@@ -111,15 +142,13 @@ def land(link: VehicleLink):
 
 
 def set_mode(link: VehicleLink, name: str):
-    try:
-        mode = px4modes.lookup(name)
-    except KeyError as e:
-        raise UsageError(str(e.args[0])) from None
-    params = [px4modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub]
-    res = link.require(link.command_long(MAV_CMD_DO_SET_MODE, params), f"mode {mode.name}")
-    hb = link.wait_for(lambda m: mode_name(m) == mode.name, "HEARTBEAT", 3.0)
+    """MAV_CMD_DO_SET_MODE in the vehicle's encoding; Unsupported when it has no such mode.
+    Waits until a heartbeat shows the mode."""
+    mode, params = dialects.of(link).lookup_mode(name)
+    res = link.require(link.command_long(MAV_CMD_DO_SET_MODE, params), f"mode {mode}")
+    hb = link.wait_for(lambda m: mode_name(m) == mode, "HEARTBEAT", 3.0)
     if hb is None:
-        raise GsError(f"vehicle accepted mode {mode.name} but its heartbeat does not show it")
+        raise GsError(f"vehicle accepted mode {mode} but its heartbeat does not show it")
     return res
 
 
@@ -170,20 +199,108 @@ class TrajectoryRequest:
         ]
 
 
+MAV_RESULT_UNSUPPORTED = 3
+
+
 def start_trajectory(link: VehicleLink, req: TrajectoryRequest):
-    res = link.command_long(MAV_CMD_USER_1, req.params())
-    return link.require(res, f"trajectory {req.name}")
+    """quadsil's onboard MAV_CMD_USER_1 where the vehicle has it; a vehicle that answers
+    UNSUPPORTED (real PX4), or an ArduPilot, gets the trajectory streamed from gs
+    (`groundstation.trajstream`): then `link.streamer` is set and `wait_trajectory` (which
+    must run for the stream to go on) flies it to the end."""
+    p = req.params()
+    d = dialects.of(link)
+    if d.may_have_onboard_trajectory:
+        res = link.command_long(MAV_CMD_USER_1, p)
+        if res.result != MAV_RESULT_UNSUPPORTED:
+            return link.require(res, f"trajectory {req.name}")
+    return stream_trajectory(link, req)
+
+
+def stream_trajectory(link: VehicleLink, req: TrajectoryRequest):
+    """Start streaming `req` from gs: the plan from where the vehicle is, the mode switch
+    (PX4 OFFBOARD after 1 s of stream, ArduPilot GUIDED), then the plan's clock."""
+    from groundstation import trajstream
+
+    d = dialects.of(link)
+    hb = link.last.get("HEARTBEAT") or link.wait_heartbeat()
+    if not is_armed(hb):
+        raise Rejected(f"trajectory {req.name}: the vehicle is not armed (take off first)")
+    lp = link.recv("LOCAL_POSITION_NED", 2.0)
+    if lp is None:
+        raise GsError("vehicle sends no LOCAL_POSITION_NED: cannot stream a trajectory")
+    here = (lp.x, lp.y, lp.z)
+    o = req.origin_neu_m
+    if all(v is None for v in o):
+        origin = here
+    else:
+        hx, hy, hz = home_local_ned(link)
+        origin = (
+            hx + o[0] if o[0] is not None else here[0],
+            hy + o[1] if o[1] is not None else here[1],
+            hz - o[2] if o[2] is not None else here[2],
+        )
+    dflt = trajstream.DEFAULTS[req.name]
+    duration = req.duration_s if req.duration_s is not None else float(dflt["duration"])
+    f = trajstream.shape(req.name, req.size_m, req.rate_radps)
+    plan = trajstream.Plan.make(f, duration, origin, here)
+    att = link.last.get("ATTITUDE")
+    s = trajstream.Streamer(link, plan, att.yaw if att is not None else None)
+    try:
+        link.drain(1.0)  # PX4: the stream must be alive before OFFBOARD
+        if mode_name(link.last.get("HEARTBEAT", hb)) != d.setpoint_mode:
+            set_mode(link, d.setpoint_mode)
+    except BaseException:
+        s.stop()
+        raise
+    s.start_clock()
+    link.streamer = s
+    return s
+
+
+def follow_stream(link: VehicleLink, timeout_s: float, on_progress=None) -> float:
+    """Stream the trajectory `stream_trajectory` started to its end, hold its end point,
+    then put the vehicle in its hold mode. Progress 0..1 from the plan's clock."""
+    from groundstation import trajstream
+
+    s = link.streamer
+    end = time.monotonic() + timeout_s
+    try:
+        while True:
+            t = s.elapsed_s()
+            if on_progress:
+                on_progress(s.plan.progress(t))
+            if t >= s.plan.total_s + trajstream.HOLD_END_S:
+                break
+            if time.monotonic() > end:
+                raise GsError(f"trajectory not finished within {timeout_s:g} s")
+            hb = link.recv("HEARTBEAT", 0.25)
+            if hb is not None and not is_armed(hb):
+                raise Rejected("vehicle disarmed during the trajectory")
+            if hb is not None and mode_name(hb) != dialects.of(link).setpoint_mode:
+                raise Rejected(f"vehicle left {dialects.of(link).setpoint_mode} "
+                               f"(now {mode_name(hb)}): trajectory stopped")  # fmt: skip
+        d = dialects.of(link)
+        if d.hold_mode != d.setpoint_mode:
+            set_mode(link, d.hold_mode)
+    finally:
+        s.stop()
+        link.streamer = None
+    return 1.0
 
 
 def wait_trajectory(
     link: VehicleLink,
     timeout_s: float,
     on_progress=None,
-    done_mode: str = "AUTO.LOITER",
+    done_mode: str | None = None,
     start_timeout_s: float = 5.0,
 ) -> float:
-    """Follow a running trajectory (or mission) until the vehicle is back in `done_mode`.
-    Progress from NAMED_VALUE_FLOAT "traj_prog" (0..1). Returns the last progress seen."""
+    """Follow a running trajectory (or mission) until the vehicle is back in `done_mode`
+    (default: its dialect's hold mode). Progress from NAMED_VALUE_FLOAT "traj_prog" (0..1).
+    Returns the last progress seen. A trajectory streamed from gs is flown to its end here."""
+    if getattr(link, "streamer", None) is not None:
+        return follow_stream(link, timeout_s, on_progress)
+    done_mode = done_mode or dialects.of(link).hold_mode
     end = time.monotonic() + timeout_s
     started = False
     start_end = time.monotonic() + start_timeout_s
@@ -217,10 +334,16 @@ def wait_trajectory(
 LANDED_IN_AIR = 2
 
 
+TAKEOFF_DONE_FRACTION = 0.95  # ArduCopter: its GUIDED takeoff ends at 95-100 % of the target
+
+
 def wait_takeoff_done(link: VehicleLink, timeout_s: float):
-    """After an accepted takeoff: until the vehicle holds in the air (AUTO.LOITER with
-    EXTENDED_SYS_STATE in air, or AUTO.LOITER after AUTO.TAKEOFF was seen). A short climb
-    can be over between two 1 Hz heartbeats, so AUTO.TAKEOFF itself may never be seen."""
+    """After an accepted takeoff: until the vehicle holds in the air. PX4: AUTO.LOITER with
+    EXTENDED_SYS_STATE in air, or AUTO.LOITER after AUTO.TAKEOFF was seen (a short climb can
+    be over between two 1 Hz heartbeats, so AUTO.TAKEOFF itself may never be seen).
+    ArduPilot (no takeoff mode to leave): the relative altitude reaches 95 % of the target."""
+    if dialects.of(link) is dialects.ARDUPILOT:
+        return _wait_relative_alt(link, getattr(link, "takeoff_alt_m", None), timeout_s)
     seen = [False]
 
     def done(m) -> bool:
@@ -236,6 +359,24 @@ def wait_takeoff_done(link: VehicleLink, timeout_s: float):
     if hb is None:
         raise GsError(f"takeoff not finished within {timeout_s:g} s")
     return hb
+
+
+def _wait_relative_alt(link: VehicleLink, alt_m: float | None, timeout_s: float):
+    if alt_m is None:
+        raise UsageError("wait for takeoff: no target altitude known")
+    goal = TAKEOFF_DONE_FRACTION * alt_m
+
+    def done(m) -> bool:
+        if m.get_type() == "HEARTBEAT":
+            if not is_armed(m):
+                raise Rejected("vehicle disarmed during the takeoff")
+            return False
+        return m.relative_alt / 1000.0 >= goal
+
+    m = link.wait_for(done, ["GLOBAL_POSITION_INT", "HEARTBEAT"], timeout_s)
+    if m is None:
+        raise GsError(f"takeoff not finished within {timeout_s:g} s")
+    return m
 
 
 def wait_mode(link: VehicleLink, name: str, timeout_s: float):

@@ -5,6 +5,9 @@ message goes through `recv()`, which keeps the latest message of each type (`las
 STATUSTEXT, feeds the listeners (the tlog recorder) and sends our own GCS HEARTBEAT at 1 Hz so
 the vehicle keeps us as a client (PX4 and QGroundControl do the same).
 
+TCP (`--link tcp:127.0.0.1:5760`, ArduPilot SITL's default): gs is the client; nothing
+listening there is an error at once (exit 1), not a timeout.
+
 Several `gs` at once (docs/groundstation.md): the default link `udpin:127.0.0.1:14550` listens
 where the autopilot sends, as QGroundControl does. Only one process can own that port; a
 second `gs` finds it taken and falls back to `udpout:127.0.0.1:18570+i` (PX4 SITL's local GCS
@@ -132,6 +135,16 @@ def resolve_url(url: str, sysid: int, fallback: bool = True) -> tuple[str, str |
     return url, None
 
 
+def _is_tcp(url: str) -> bool:
+    return url.partition(":")[0] == "tcp"
+
+
+def _tcp_options(url: str) -> dict:
+    """A TCP client (ArduPilot SITL listens on 5760): one connect attempt, no silent
+    reconnects, so a peer that is not there is an error at once instead of a retry loop."""
+    return {"retries": 0} if _is_tcp(url) else {}
+
+
 class VehicleLink:
     """A ground station's connection to one vehicle (the first autopilot heard, or `sysid`)."""
 
@@ -160,9 +173,12 @@ class VehicleLink:
                 source_system=source_system,
                 source_component=source_component,
                 dialect="common",
+                **_tcp_options(self.url),
             )
         except (OSError, ValueError) as e:
-            raise GsError(f"cannot open link {self.url}: {e}") from None
+            why = getattr(e, "strerror", None) or e
+            hint = " (nothing listens there: is the vehicle running?)" if _is_tcp(url) else ""
+            raise GsError(f"cannot open link {self.url}: {why}{hint}") from None
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
         if signing_key is not None:
@@ -178,6 +194,10 @@ class VehicleLink:
         self.texts: list[tuple[float, int, str]] = []  # (wall time, severity, text)
         self.listeners: list[Callable[[object], None]] = []
         self.param_types: dict[str, int] = {}  # name -> MAV_PARAM_TYPE, from PARAM_VALUE
+        self.param_bytewise = True  # PX4's integer encoding; the dialect decides on connect
+        self._connected = False  # the dialect's on_connect has run
+        self.streamer = None  # a trajectory streamed from gs (groundstation.trajstream)
+        self.takeoff_alt_m: float | None = None  # the last takeoff's target above home
         self.received = 0
         self.bad = 0
         self._next_hb = 0.0
@@ -271,6 +291,11 @@ class VehicleLink:
                 f"no vehicle heartbeat on {self.url} within {t:g} s "
                 "(is the autopilot running? try `gs sitl`, or --link)"
             )
+        if not self._connected:
+            from groundstation import dialects  # it imports this module
+
+            self._connected = True
+            dialects.on_connect(self, m)
         return m
 
     def wait_for(

@@ -11,6 +11,7 @@ PX4's GCS link always sends to 14550): every test module takes its own from
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -94,14 +95,39 @@ def px4(model: str, instance: int, workdir: Path, *, params: Mapping[str, float]
         env["PX4_SIM_SPEED_FACTOR"] = str(speed_factor)
     workdir.mkdir(parents=True, exist_ok=True)
     log = open(workdir / log_name, "wb")  # noqa: SIM115 - closed below
-    proc = subprocess.Popen([str(d / "run-px4"), model, str(instance), str(workdir / "px4")],
-                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+    cmd = [str(d / "run-px4"), model, str(instance), str(workdir / "px4")]
+    if not os.access(d / "px4" / "bin" / "px4-param", os.X_OK):
+        cmd = _px4_direct(d, model, instance, workdir, env)
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                             env=env, start_new_session=True)
     try:
         yield proc
     finally:
         _stop(proc)
         log.close()
+
+
+def _px4_direct(d: Path, model: str, instance: int, workdir: Path, env: dict) -> list[str]:
+    """run-px4's command for a peers folder whose `px4-*` command links arrived as plain
+    3-byte files (a copy that flattened symlinks): rcS then fails on every `px4-param`
+    ("Permission denied") and boots no airframe. PX4 finds its commands next to its binary,
+    so give it a private bin/ with the binary and real links."""
+    bindir = workdir / ".bin"
+    bindir.mkdir(parents=True, exist_ok=True)
+    for f in (d / "px4" / "bin").iterdir():
+        dst = bindir / f.name
+        if dst.exists() or dst.is_symlink():
+            continue
+        if f.name.startswith("px4-") and not f.name.endswith(".sh"):
+            dst.symlink_to("px4")
+        else:
+            shutil.copy(f, dst)
+            dst.chmod(0o755)
+    rundir = workdir / "px4"
+    rundir.mkdir(parents=True, exist_ok=True)
+    env["PX4_SIM_MODEL"] = model
+    return ["/bin/sh", "-c", 'cd "$1" && exec "$2" -d -i "$3" "$4"', "px4",
+            str(rundir), str(bindir / "px4"), str(instance), str(d / "px4" / "etc")]
 
 
 @contextmanager
