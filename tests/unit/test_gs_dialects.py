@@ -14,7 +14,7 @@ import pytest
 from autopilot.core import trajectory_request
 from autopilot.trajectory import make_trajectory
 from groundstation import dialects, trajstream
-from groundstation.dialects import ARDUPILOT, PX4, Unsupported, UnknownDialect
+from groundstation.dialects import ARDUPILOT, PX4, UnknownDialect, Unsupported
 from quadsil.frames import enu_to_ned
 
 
@@ -94,7 +94,7 @@ def test_plan_leads_in_from_the_vehicle_and_ends_at_rest() -> None:
     start = (0.5, 1.5, -3.0)
     plan = trajstream.Plan.make(f, 10.0, origin, start)
     assert plan.lead_s >= trajstream.LEAD_S
-    p, v, a = plan.at(0.0)
+    p, v, _ = plan.at(0.0)
     assert p == pytest.approx(start) and v == pytest.approx((0, 0, 0))
     shape0 = tuple(o + e for o, e in zip(origin, enu_to_ned(f(0.0).p), strict=True))
     p, v, _ = plan.at(plan.lead_s)
