@@ -259,7 +259,8 @@ def stream_trajectory(link: VehicleLink, req: TrajectoryRequest):
 
 def follow_stream(link: VehicleLink, timeout_s: float, on_progress=None) -> float:
     """Stream the trajectory `stream_trajectory` started to its end, hold its end point,
-    then put the vehicle in its hold mode. Progress 0..1 from the plan's clock."""
+    then put the vehicle in its hold mode. Progress 0..1 from the plan's clock. The tracking
+    error seen stays in `link.last_tracking` (trajstream.Streamer.tracking)."""
     from groundstation import trajstream
 
     s = link.streamer
@@ -285,6 +286,7 @@ def follow_stream(link: VehicleLink, timeout_s: float, on_progress=None) -> floa
     finally:
         s.stop()
         link.streamer = None
+        link.last_tracking = s.tracking()
     return 1.0
 
 
@@ -424,6 +426,7 @@ def sys_health(m) -> dict:
 @dataclass
 class Status:
     sysid: int
+    autopilot: str  # the dialect gs speaks to it: PX4, ArduPilot, or MAV_AUTOPILOT_<name>
     mode: str
     armed: bool
     system_status: int
@@ -451,7 +454,11 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     sys_ = link.last.get("SYS_STATUS")
     pos = vel = None
     if lp is not None:
-        pos = (lp.x, lp.y, -lp.z)
+        hx, hy, hz = (0.0, 0.0, 0.0)
+        hp = link.last.get("HOME_POSITION")  # from home, as every gs position
+        if hp is not None and all(math.isfinite(v) for v in (hp.x, hp.y, hp.z)):
+            hx, hy, hz = hp.x, hp.y, hp.z
+        pos = (lp.x - hx, lp.y - hy, hz - lp.z)
         vel = (lp.vx, lp.vy, -lp.vz)
     attd = None
     if att is not None:
@@ -460,8 +467,10 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     dt = max(1e-3, time.monotonic() - t0)
     loss = getattr(link.conn, "mav_loss", 0)
     count = getattr(link.conn, "mav_count", 0)
+    d = dialects.DIALECTS.get(hb.autopilot)
     return Status(
         sysid=link.target_system,
+        autopilot=d.name if d is not None else dialects.autopilot_name(hb.autopilot),
         mode=mode_name(hb),
         armed=is_armed(hb),
         system_status=hb.system_status,

@@ -198,6 +198,7 @@ class VehicleLink:
         self._connected = False  # the dialect's on_connect has run
         self.streamer = None  # a trajectory streamed from gs (groundstation.trajstream)
         self.takeoff_alt_m: float | None = None  # the last takeoff's target above home
+        self.last_tracking: dict | None = None  # the last streamed trajectory's errors
         self.received = 0
         self.bad = 0
         self._next_hb = 0.0

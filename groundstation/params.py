@@ -5,7 +5,8 @@ value that differs from the one sent is a rejection (the vehicle echoes the old 
 Names are at most 16 characters. Values are shown as floats; integer-typed parameters
 (MAV_PARAM_TYPE_INT8..INT32) travel bytewise-encoded in the float field, as PX4 does: gs
 learns each parameter's type from its PARAM_VALUE (reading it first if need be) and encodes
-a PARAM_SET the same way.
+a PARAM_SET the same way. ArduPilot sends them C-cast (the number itself in the float): the
+link's dialect sets `link.param_bytewise` (groundstation.dialects).
 File format: QGroundControl's parameter file (`sysid compid NAME VALUE TYPE`, tab separated,
 `#` comments); `NAME = VALUE` and `NAME VALUE` lines are accepted on load too.
 """
@@ -44,6 +45,8 @@ def _value(msg, link: VehicleLink | None = None) -> float:
     if link is not None:
         link.param_types[_name(msg)] = msg.param_type
     fmt = _INT_FORMATS.get(msg.param_type)
+    if link is not None and not link.param_bytewise:
+        fmt = None  # ArduPilot: C-cast, the value itself (groundstation.dialects)
     if fmt is not None and math.isfinite(msg.param_value):
         raw = struct.pack("<f", msg.param_value)
         return float(struct.unpack(fmt, raw[: struct.calcsize(fmt)])[0])
@@ -91,7 +94,7 @@ def set_(link: VehicleLink, name: str, value: float) -> float:
     if name not in link.param_types:
         get(link, name)  # its type decides the encoding
     ptype = link.param_types[name]
-    wire_value = encode(value, ptype)
+    wire_value = encode(value, ptype) if link.param_bytewise else float(value)
     for _ in _attempts(link):
         link.mav.param_set_send(
             link.target_system, link.target_component, name.encode(), wire_value, ptype

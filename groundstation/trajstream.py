@@ -172,6 +172,7 @@ class Streamer:
         self.t0: float | None = None  # the plan's clock: holds the start until started
         self.vehicle_ms: int | None = None  # the vehicle's latest time_boot_ms
         self._first: tuple[float, int] | None = None  # (wall, vehicle ms) of the first time
+        self.errors_m: list[float] = []  # |setpoint - LOCAL_POSITION_NED| during the shape
         self.rate_hz = rate_hz
         self._send = offboard.send_target_local_ned
         link.listeners.append(self._clock)
@@ -180,6 +181,10 @@ class Streamer:
     def _clock(self, msg) -> None:
         if msg.get_type() in CLOCK_MESSAGES:
             self.vehicle_ms = int(msg.time_boot_ms)
+            if msg.get_type() == "LOCAL_POSITION_NED" and self.t0 is not None:
+                t = self.elapsed_s()
+                if self.plan.lead_s <= t <= self.plan.total_s:
+                    self.errors_m.append(math.dist(self.plan.at(t)[0], (msg.x, msg.y, msg.z)))
             if self._first is None:
                 self._first = (time.monotonic(), self.vehicle_ms)
 
@@ -210,6 +215,14 @@ class Streamer:
         self.t0 = self.now_s()
         wall_hz = min(MAX_WALL_HZ, self.rate_hz * self.speed_factor())
         self.job[0] = 1.0 / max(self.rate_hz, wall_hz)
+
+    def tracking(self) -> dict[str, float] | None:
+        """Position error along the shape (m): p50, p95, max, samples; None without any."""
+        e = sorted(self.errors_m)
+        if not e:
+            return None
+        n = len(e)
+        return {"p50_m": e[n // 2], "p95_m": e[min(n - 1, int(0.95 * n))], "max_m": e[-1], "n": n}
 
     def stop(self) -> None:
         self.link.remove_periodic(self.job)

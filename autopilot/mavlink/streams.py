@@ -1,5 +1,12 @@
 """Telemetry messages for ground stations, each built from one `Snapshot` of the vehicle.
 
+The set is what MAVSDK's Telemetry plugin subscribes to on PX4 (docs/mavlink.md, "Streams":
+each message's fields checked against PX4 SITL's, and the intended differences listed).
+Optional inputs travel in `Snapshot.extra`: "imu" (the latest ImuMeasurement), "truth"
+(the plant's ground-truth VehicleState), "actuators" (the HIL_ACTUATOR_CONTROLS controls
+sent), "thrust_frac" (commanded thrust / its limit); a message whose input is missing is
+not sent.
+
 One table, `STREAMS`, says which messages exist, their default rate (Hz, wall clock) and how
 each is built; MAV_CMD_SET_MESSAGE_INTERVAL and MAV_CMD_REQUEST_MESSAGE work on that table.
 Frames: the snapshot is internal (ENU/FLU); conversion to NED/FRD is done here, via
@@ -39,6 +46,16 @@ MSG_IDS = {
     "EXTENDED_SYS_STATE": 245,
     "HOME_POSITION": 242,
     "NAMED_VALUE_FLOAT": 251,
+    "SYSTEM_TIME": 2,
+    "SCALED_PRESSURE": 29,
+    "VFR_HUD": 74,
+    "HIL_STATE_QUATERNION": 115,
+    "HIGHRES_IMU": 105,
+    "BATTERY_STATUS": 147,
+    "ALTITUDE": 141,
+    "ESTIMATOR_STATUS": 230,
+    "ODOMETRY": 331,
+    "ACTUATOR_OUTPUT_STATUS": 375,
 }
 MSG_NAMES = {v: k for k, v in MSG_IDS.items()}
 
@@ -210,6 +227,127 @@ def autopilot_version(mav, s: Snapshot) -> None:
     )
 
 
+SPEC_UNKNOWN_U16 = 65535
+INT16_MAX = 32767
+BATTERY_V = 16.8  # the constant healthy battery SYS_STATUS reports (4S full)
+MAV_BATTERY_FUNCTION_ALL, MAV_BATTERY_TYPE_LIPO, MAV_BATTERY_CHARGE_STATE_OK = 1, 1, 1
+MAV_FRAME_LOCAL_NED = 1
+MAV_ESTIMATOR_TYPE_AUTOPILOT = 8
+# ESTIMATOR_STATUS flags of a healthy GNSS-aided estimate (PX4 SITL reports the same 895):
+# attitude, horizontal/vertical velocity, relative/absolute horizontal position, absolute
+# vertical position, height above ground, predicted relative/absolute horizontal position.
+ESTIMATOR_OK_FLAGS = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512
+
+
+def _amsl(s: Snapshot) -> float | None:
+    g = _global(s)
+    return None if g is None else g[2]
+
+
+def system_time(mav, s: Snapshot) -> None:
+    import time
+
+    mav.system_time_send(int(time.time() * 1e6), s.time_boot_ms)
+
+
+def vfr_hud(mav, s: Snapshot) -> None:
+    alt = _amsl(s)
+    vn, ve, vd = frames.enu_to_ned(s.state.velocity_mps)
+    hdg = math.degrees(frames.euler_internal_to_ned(s.state.euler_rad)[2]) % 360.0
+    thr = s.extra.get("thrust_frac", 0.0) if s.armed else 0.0
+    mav.vfr_hud_send(
+        math.nan,  # no airspeed sensor (as PX4 without one)
+        math.hypot(vn, ve),
+        int(hdg) % 360,
+        max(0, min(100, round(100.0 * thr))),
+        alt if alt is not None else math.nan,
+        -vd,
+    )
+
+
+def battery_status(mav, s: Snapshot) -> None:
+    cells = [round(BATTERY_V * 1000)] + [SPEC_UNKNOWN_U16] * 9
+    mav.battery_status_send(
+        0, MAV_BATTERY_FUNCTION_ALL, MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells,
+        -1, -1, -1, 100, 0, MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+    )  # fmt: skip
+
+
+def altitude(mav, s: Snapshot) -> None:
+    amsl = _amsl(s)
+    if amsl is None:
+        return
+    up = s.state.position_m[2]
+    rel = amsl - (s.home.alt_m if s.home else s.origin.alt_m)  # type: ignore[union-attr]
+    imu = s.extra.get("imu")
+    mono = imu.pressure_alt_m if imu is not None else amsl
+    mav.altitude_send(s.time_usec, mono, amsl, up, rel, math.nan, math.nan)
+
+
+def odometry(mav, s: Snapshot) -> None:
+    n, e, d = frames.enu_to_ned(s.state.position_m)
+    vn, ve, vd = frames.enu_to_ned(s.state.velocity_mps)
+    q = frames.quat_ned_frd_from_internal(s.state.euler_rad)
+    wx, wy, wz = frames.flu_to_frd(s.state.body_rate_radps)
+    unknown = [math.nan] + [0.0] * 20  # MAVLink: NaN first = covariance unknown
+    mav.odometry_send(
+        s.time_usec, MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED, n, e, d, q, vn, ve, vd,
+        wx, wy, wz, unknown, unknown, 0, MAV_ESTIMATOR_TYPE_AUTOPILOT, 0,
+    )  # fmt: skip
+
+
+def highres_imu(mav, s: Snapshot) -> None:
+    imu = s.extra.get("imu")
+    if imu is None:
+        return
+    a, g, m = imu.accel_frd_mps2, imu.gyro_frd_radps, imu.mag_frd_gauss
+    mav.highres_imu_send(
+        imu.time_usec, *a, *g, *m, imu.abs_pressure_hpa, 0.0, imu.pressure_alt_m,
+        imu.temperature_c, imu.fields_updated & 0x1FFF, 0,
+    )  # fmt: skip
+
+
+def scaled_pressure(mav, s: Snapshot) -> None:
+    imu = s.extra.get("imu")
+    if imu is None:
+        return
+    mav.scaled_pressure_send(
+        s.time_boot_ms, imu.abs_pressure_hpa, 0.0, round(imu.temperature_c * 100), 0
+    )
+
+
+def estimator_status(mav, s: Snapshot) -> None:
+    flags = ESTIMATOR_OK_FLAGS if s.estimate_ok else 0
+    g = s.gps
+    eph = g.eph_m if g is not None and math.isfinite(g.eph_m) else math.nan
+    epv = g.epv_m if g is not None and math.isfinite(g.epv_m) else math.nan
+    mav.estimator_status_send(s.time_usec, flags, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, eph, epv)
+
+
+def actuator_output_status(mav, s: Snapshot) -> None:
+    act = s.extra.get("actuators")
+    if act is None:
+        return
+    vals = [float(v) for v in act][:32]
+    mav.actuator_output_status_send(s.time_usec, len(vals), vals + [0.0] * (32 - len(vals)))
+
+
+def hil_state_quaternion(mav, s: Snapshot) -> None:
+    """Ground truth (the plant's state, as PX4 SIH sends it), for MAVSDK's ground_truth."""
+    t = s.extra.get("truth")
+    if t is None or s.origin is None:
+        return
+    n, e, d = frames.enu_to_ned(t.position_m)
+    lat, lon, alt = s.origin.ned_to_geodetic(n, e, d)
+    vn, ve, vd = frames.enu_to_ned(t.velocity_mps)
+    q = frames.quat_ned_frd_from_internal(t.euler_rad)
+    wx, wy, wz = frames.flu_to_frd(t.body_rate_radps)
+    mav.hil_state_quaternion_send(
+        s.time_usec, q, wx, wy, wz, round(lat * 1e7), round(lon * 1e7), _i32(alt * 1000),
+        _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), 0, 0, 0, 0, 0,
+    )  # fmt: skip
+
+
 def _i16(v: float) -> int:
     return max(-32768, min(32767, round(v))) if math.isfinite(v) else 0
 
@@ -233,6 +371,19 @@ STREAMS: dict[str, tuple[float, Builder]] = {
     "POSITION_TARGET_LOCAL_NED": (10.0, position_target_local_ned),
     "MISSION_CURRENT": (1.0, mission_current),
     "NAMED_VALUE_FLOAT": (2.0, traj_progress),
+    # What MAVSDK's Telemetry plugin asks PX4 for; PX4 SITL's own default rates are higher
+    # (VFR_HUD 10, ALTITUDE 10, ODOMETRY 30, HIGHRES_IMU 50 Hz on its API link): these keep
+    # the loop's budget; SET_MESSAGE_INTERVAL raises any of them.
+    "SYSTEM_TIME": (1.0, system_time),
+    "VFR_HUD": (4.0, vfr_hud),
+    "BATTERY_STATUS": (0.5, battery_status),
+    "ALTITUDE": (4.0, altitude),
+    "ODOMETRY": (4.0, odometry),
+    "HIGHRES_IMU": (4.0, highres_imu),
+    "SCALED_PRESSURE": (1.0, scaled_pressure),
+    "ESTIMATOR_STATUS": (1.0, estimator_status),
+    "ACTUATOR_OUTPUT_STATUS": (2.0, actuator_output_status),
+    "HIL_STATE_QUATERNION": (0.0, hil_state_quaternion),  # off until asked for, as PX4
 }
 # Sent only on request (MAV_CMD_REQUEST_MESSAGE).
 ON_REQUEST: dict[str, Builder] = {
