@@ -50,7 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
     p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
-    p.add_argument("--controller", choices=("ft", "pid", "smc"), help="overrides the params")
+    p.add_argument(
+        "--controller", choices=("ft", "pid", "smc", "ft_tuned"), help="overrides the params"
+    )
     p.add_argument("--estimator", choices=("ekf", "mocap", "truth"), help="overrides the params")
     p.add_argument("--zenoh-config", help="zenoh JSON5 config file")
     p.add_argument("--zenoh-listen", action="append", help="zenoh endpoint to listen on")

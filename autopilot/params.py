@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from autopilot.telemetry import TelemetryConfig
 from quadsil.tomlconfig import from_dict, load, spec
@@ -46,6 +47,11 @@ class FlightParams:
         default="",
         metadata=spec(doc="experiments: arm at boot and fly this trajectory in absolute frame"),
     )
+    # its keyword parameters (a scenario's [reference] params), e.g. { end_m = [1, 0, 2] };
+    # checked by the trajectory library when the autostart builds it
+    autostart_params: dict[str, Any] = field(
+        default_factory=dict, metadata=spec(doc="experiments: the autostart trajectory's params")
+    )
 
 
 @dataclass(frozen=True)
@@ -58,7 +64,7 @@ class EstimatorChoice:
 
 @dataclass(frozen=True)
 class ControllerChoice:
-    name: str = field(default="ft", metadata=spec(choices=("ft", "pid", "smc")))
+    name: str = field(default="ft", metadata=spec(choices=("ft", "pid", "smc", "ft_tuned")))
     params: str = field(default="", metadata=spec(doc="gains TOML file; empty = defaults"))
 
 

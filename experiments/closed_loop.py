@@ -21,10 +21,10 @@ import numpy as np
 
 from autopilot.control import make_controller
 from autopilot.control.base import Controller
-from autopilot.control.params import ControlParams
+from autopilot.control.params import ControlParams, load_params
 from autopilot.trajectory import make_trajectory
 from autopilot.types import VehicleState
-from simplant.config import load_scenario, load_vehicle
+from simplant.config import ConfigError, Scenario, VehicleParams, load_scenario, vehicle_for
 from simplant.plant import Plant
 
 DIVERGED_ERROR_M = 1.0  # a run whose position error exceeds this after t = 5 s has failed
@@ -144,11 +144,32 @@ def run_closed_loop(
     )
 
 
+def scenario_reference(sc: Scenario, source: str = "<scenario>") -> Any:
+    """The scenario's [reference] as a trajectory of the autopilot's library; a bad name or
+    parameter raises ConfigError('file: reference.<key>: problem')."""
+    ref = sc.reference
+    try:
+        return make_trajectory(ref.trajectory, **dict(ref.params))
+    except ValueError as e:
+        raise ConfigError(source, "reference.trajectory", str(e)) from None
+    except TypeError as e:
+        raise ConfigError(source, "reference.params", str(e)) from None
+
+
+def operator_limits(params: ControlParams, veh: VehicleParams) -> ControlParams:
+    """The controller's limits set to the vehicle's, as an operator sets QS_U1_MAX and
+    QS_MOM_MAX to the airframe (the nominal model is NOT taken from the plant)."""
+    lim = dataclasses.replace(
+        params.limits, thrust_max_n=veh.thrust_max_n, moment_max=veh.moment_max
+    )
+    return dataclasses.replace(params, limits=lim)
+
+
 def run_scenario(
     controller: str = "ft",
     scenario: str | Path | None = None,
     vehicle: str | Path | None = None,
-    trajectory: str = "paper",
+    trajectory: str | None = None,
     duration_s: float | None = None,
     rate_hz: float = 1000.0,
     params: ControlParams | None = None,
@@ -158,17 +179,28 @@ def run_scenario(
     mass_kg: float | None = None,
     name: str | None = None,
     trajectory_params: dict[str, Any] | None = None,
+    scenario_obj: Scenario | None = None,
+    vehicle_obj: VehicleParams | None = None,
 ) -> RunResult:
-    """One run from files: scenario/vehicle as simplant reads them (None = the paper's),
-    the controller by name with gains from `params` / `params_path` (None = gains.toml).
-    `mass_kg` overrides the PLANT's mass only (the controller keeps its nominal model)."""
-    sc = load_scenario(scenario)
-    veh = load_vehicle(vehicle)
+    """One run from files: scenario/vehicle as simplant reads them (None = the paper's; the
+    scenario's `vehicle` key when `vehicle` is None), the controller by name with gains from
+    `params` / `params_path` (None = gains.toml) and its limits set to the vehicle's
+    (`operator_limits`), the reference from the scenario's [reference] unless `trajectory`
+    names one. `mass_kg` overrides the PLANT's mass only (the controller keeps its nominal
+    model). `scenario_obj` / `vehicle_obj`: already built ones (sweeps), instead of files."""
+    sc = scenario_obj if scenario_obj is not None else load_scenario(scenario)
+    veh = vehicle_obj if vehicle_obj is not None else vehicle_for(sc, vehicle, scenario or "")
     if mass_kg is not None:
         veh = dataclasses.replace(veh, mass_kg=float(mass_kg))
     plant = Plant(veh, sc, seed=seed, ideal=ideal, physics_rate_hz=None)
-    ctrl = make_controller(controller, params_path, params=params)
-    traj = make_trajectory(trajectory, **(trajectory_params or {}))
+    base = params if params is not None else load_params(params_path)
+    ctrl = make_controller(controller, params=operator_limits(base, veh))
+    if trajectory is None:
+        traj = scenario_reference(sc, str(scenario or sc.name))
+        traj_name = sc.reference.trajectory
+    else:
+        traj = make_trajectory(trajectory, **(trajectory_params or {}))
+        traj_name = trajectory
     dur = sc.duration_s if duration_s is None else duration_s
     res = run_closed_loop(ctrl, plant, traj, dur, 1.0 / rate_hz, name=name or controller)
     res.meta.update(
@@ -177,7 +209,9 @@ def run_scenario(
             "scenario": sc.name,
             "vehicle": veh.name,
             "plant_mass_kg": veh.mass_kg,
-            "trajectory": trajectory,
+            "thrust_max_n": veh.thrust_max_n,
+            "moment_max": veh.moment_max,
+            "trajectory": traj_name,
             "rate_hz": rate_hz,
             "seed": seed,
             "ideal": ideal,

@@ -13,8 +13,13 @@ import numpy as np
 
 from experiments.closed_loop import RunResult
 
-COLORS = {"ft": "tab:blue", "pid": "tab:orange", "smc": "tab:green"}
-LABELS = {"ft": "finite-time (paper)", "pid": "PID (tuned)", "smc": "SMC (tuned)"}
+COLORS = {"ft": "tab:blue", "ft_tuned": "tab:purple", "pid": "tab:orange", "smc": "tab:green"}
+LABELS = {
+    "ft": "finite-time (paper gains)",
+    "ft_tuned": "finite-time (tuned)",
+    "pid": "PID (tuned)",
+    "smc": "SMC (tuned)",
+}
 
 
 def _c(name: str) -> str:
@@ -171,7 +176,8 @@ def all_figures(runs: Mapping[str, RunResult], out: str | Path) -> list[Path]:
     out = Path(out)
     paths = [tracking(runs, out), attitude(runs, out), error_norm(runs, out)]
     for name, r in runs.items():
-        paths.append(inputs(r, out, name))
+        lim = (r.meta.get("thrust_max_n", 9.0), r.meta.get("moment_max", 8.0))
+        paths.append(inputs(r, out, name, *lim))
     if "ft" in runs:
         for f in (observer(runs["ft"], out), internals_ft(runs["ft"], out)):
             if f is not None:

@@ -50,23 +50,73 @@ def observer_errors(res: RunResult, lo: float = 5.0, hi: float = 20.0) -> dict[s
     }
 
 
+def tilt_rad(euler_rad: np.ndarray) -> np.ndarray:
+    """Angle between the body z axis and world up, acos(cos phi cos theta), per row (rad)."""
+    c = np.cos(euler_rad[:, 0]) * np.cos(euler_rad[:, 1])
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def flight_metrics(
+    t_s: np.ndarray,
+    position_m: np.ndarray,
+    ref_position_m: np.ndarray,
+    euler_rad: np.ndarray | None = None,
+    thrust_saturated: np.ndarray | None = None,
+    duration_s: float | None = None,
+    aborted: bool = False,
+) -> dict[str, Any]:
+    """The comparison's figures of merit from plain arrays (any source: the in-process loop,
+    a SIL run through the processes, a PX4 log): RMS error over [5, 20] s, max error over
+    [10, 20] s, settling into 0.1 m, max tilt, altitude loss (the most the vehicle fell below
+    its reference height, m), fraction of periods with thrust saturated, diverged (non-finite,
+    error above DIVERGED_ERROR_M after 5 s, aborted, or stopped before `duration_s`).
+    Rows of every array are the same instants; positions world ENU (z up)."""
+    t = np.asarray(t_s, dtype=float)
+    pos, ref = np.asarray(position_m, dtype=float), np.asarray(ref_position_m, dtype=float)
+    err = np.linalg.norm(pos - ref, axis=1)
+    w_rms, w_max = _window(t, 5.0, 20.0), _window(t, 10.0, 20.0)
+    finite = bool(np.all(np.isfinite(pos)))
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    stopped_early = duration_s is not None and t.size > 0 and t[-1] < duration_s - 2 * dt
+    diverged = (
+        aborted
+        or not finite
+        or bool(np.any(err[t >= 5.0] > DIVERGED_ERROR_M))
+        or bool(stopped_early)
+    )
+    tilt = tilt_rad(np.asarray(euler_rad, dtype=float)) if euler_rad is not None else None
+    sink = ref[:, 2] - pos[:, 2] if t.size else np.zeros(0)
+    return {
+        "rms_position_error_m": _rms(err[w_rms]),
+        "max_position_error_m": float(np.max(err[w_max])) if np.any(w_max) else math.nan,
+        "settling_time_s": settling_time(t, err) if t.size else None,
+        "max_tilt_deg": float(np.degrees(np.max(tilt))) if tilt is not None and t.size else None,
+        "altitude_loss_m": float(max(0.0, np.max(sink))) if sink.size else None,
+        "thrust_saturated_fraction": (
+            float(np.mean(thrust_saturated)) if thrust_saturated is not None else None
+        ),
+        "diverged": bool(diverged),
+    }
+
+
 def compute_metrics(
     res: RunResult, thrust_max_n: float = 9.0, moment_max: float = 8.0
 ) -> dict[str, Any]:
-    t, err = res.t_s, res.position_error_m
-    full = res.meta.get("duration_s", t[-1] if t.size else 0.0)
-    w_rms, w_max = _window(t, 5.0, 20.0), _window(t, 10.0, 20.0)
-    finite = bool(np.all(np.isfinite(res.position_m)))
-    late = t >= 5.0
-    diverged = (
-        res.aborted
-        or not finite
-        or bool(np.any(err[late] > DIVERGED_ERROR_M))
-        or (t.size and t[-1] < full - 2 * res.dt_s)
-    )
+    """Every metric of one in-process run (flight_metrics plus the controller's internals);
+    `thrust_max_n`, `moment_max`: the limits the applied inputs must respect."""
+    t = res.t_s
     ua, uc = res.u_applied, res.u_commanded
     sat_thrust = uc[:, 0] != ua[:, 0]
     sat_any = np.any(uc != ua, axis=1)
+    base = flight_metrics(
+        t,
+        res.position_m,
+        res.ref_position_m,
+        res.euler_rad,
+        sat_thrust,
+        res.meta.get("duration_s"),
+        res.aborted,
+    )
     att_err = res.euler_rad[:, :2] - np.column_stack(
         [
             res.internals.get("phi_d", np.zeros(t.size)),
@@ -74,17 +124,15 @@ def compute_metrics(
         ]
     )
     yaw_err = np.angle(np.exp(1j * (res.euler_rad[:, 2] - res.ref_yaw_rad)))
+    w_rms = _window(t, 5.0, 20.0)
+    err = res.position_error_m
     out: dict[str, Any] = {
-        "rms_position_error_m": _rms(err[w_rms]),
-        "max_position_error_m": float(np.max(err[w_max])) if np.any(w_max) else math.nan,
-        "settling_time_s": settling_time(t, err),
-        "thrust_saturated_fraction": float(np.mean(sat_thrust)),
+        **base,
         "any_input_saturated_fraction": float(np.mean(sat_any)),
         "max_applied_thrust_n": float(np.max(ua[:, 0])),
         "max_applied_moment": [float(v) for v in np.max(np.abs(ua[:, 1:]), axis=0)],
         "max_commanded_thrust_n": float(np.max(uc[:, 0])),
         "observer_rms_error": observer_errors(res),
-        "diverged": bool(diverged),
         "rms_position_error_per_axis_m": [
             float(v)
             for v in np.sqrt(np.mean((res.position_m - res.ref_position_m)[w_rms] ** 2, axis=0))

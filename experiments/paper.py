@@ -1,10 +1,13 @@
 """The paper's study in one command: `python -m experiments.paper --out results/paper`.
 
 Runs the paper's scenario (scenarios/paper.toml: xi_0 = (2, 1, 0), D_t = sin t, ...) with the
-finite-time controller and the tuned PID and SMC baselines at 1 kHz on the true state, then
-the checks that keep the result honest: a vehicle heavier than 9 N can lift (must fail) and the
-ablations of the finite-time scheme. Writes metrics.json, table.md, PNG figures and the time
-series (runs/*.npz).
+finite-time controller on the paper's gains and on tuned gains, and the PID and SMC baselines
+tuned by the same rules (experiments/tuning.py), all at 1 kHz on the true state with the same
+limits (the vehicle's and a 45 deg tilt limit); then the same controllers on the training and
+the held-out scenarios of the tuning, the sweep's summary (results/sweep/summary.json, from
+`make sweep`) when it exists, and the checks (a vehicle heavier than 9 N can lift, the
+ablations of the finite-time scheme, the former baselines tuned on the paper scenario alone).
+Writes metrics.json, table.md, PNG figures and the time series (runs/*.npz).
 """
 
 from __future__ import annotations
@@ -17,13 +20,21 @@ import time
 from pathlib import Path
 from typing import Any
 
-from autopilot.control.params import ControlParams, load_params
+from autopilot.control.params import ControlParams, SMCAxes, load_params
 from experiments import figures
 from experiments.closed_loop import RunResult, run_scenario, save_npz
 from experiments.metrics import compute_metrics
+from experiments.tuning import BOUNDS, HELDOUT, TILT_LIMIT_DEG, TRAIN, fair_params, pid_axes
 
 SCENARIO = "paper"
 HEAVY_MASS_KG = 1.0  # m g = 9.81 N > 9 N: cannot even hover
+CONTROLLERS = ("ft", "ft_tuned", "pid", "smc")
+TUNED_ON = {
+    "ft": "the paper's table (not tuned here)",
+    "ft_tuned": "tuned on " + ", ".join(TRAIN),
+    "pid": "tuned on " + ", ".join(TRAIN),
+    "smc": "tuned on " + ", ".join(TRAIN),
+}
 
 
 def ablation_params(base: ControlParams, **switches: Any) -> ControlParams:
@@ -31,21 +42,18 @@ def ablation_params(base: ControlParams, **switches: Any) -> ControlParams:
     return dataclasses.replace(base, ft=dataclasses.replace(base.ft, ablation=ab))
 
 
-def alternative_tunings(base: ControlParams) -> dict[str, tuple[str, ControlParams]]:
-    """The fastest-settling admissible candidates of experiments/tune_baselines.py (the shipped
-    gains are the RMS-optimal ones): shown so that no metric is won by the choice of objective."""
-    from autopilot.control.params import PIDAxes, SMCAxes
-
-    def pid_axes(w: float, i_max: float) -> PIDAxes:
-        return PIDAxes(kp=(3 * w * w,) * 3, ki=(w**3,) * 3, kd=(3 * w,) * 3, i_max=(i_max,) * 3)
-
-    pid = dataclasses.replace(base.pid, position=pid_axes(2.5, 2.0), attitude=pid_axes(10.0, 20.0))
-    smc_pos = SMCAxes(lam=(6.0,) * 3, k_lin=(2.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
-    smc_att = SMCAxes(lam=(20.0,) * 3, k_lin=(20.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
-    smc = dataclasses.replace(base.smc, position=smc_pos, attitude=smc_att)
+def former_baselines(base: ControlParams) -> dict[str, tuple[str, ControlParams]]:
+    """The gains shipped before the fair fight: RMS-optimal on the paper scenario alone, no
+    bound on tilt, saturation or altitude loss (flown as then: no tilt limit)."""
+    pid = dataclasses.replace(base.pid, position=pid_axes(5.0, 2.0), attitude=pid_axes(15.0, 20.0))
+    smc = dataclasses.replace(
+        base.smc,
+        position=SMCAxes(lam=(6.0,) * 3, k_lin=(8.0,) * 3, k_sw=(1.5,) * 3, phi=(0.05,) * 3),
+        attitude=SMCAxes(lam=(30.0,) * 3, k_lin=(20.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3),
+    )
     return {
-        "pid_settling_tuned": ("pid", dataclasses.replace(base, pid=pid)),
-        "smc_settling_tuned": ("smc", dataclasses.replace(base, smc=smc)),
+        "pid_former": ("pid", dataclasses.replace(base, pid=pid)),
+        "smc_former": ("smc", dataclasses.replace(base, smc=smc)),
     }
 
 
@@ -53,18 +61,16 @@ def tilt_params(base: ControlParams, tilt_deg: float) -> ControlParams:
     return dataclasses.replace(base, limits=dataclasses.replace(base.limits, tilt_max_deg=tilt_deg))
 
 
+DEG = 57.29577951308232
 ROWS = [
     # key, label, unit scale, format, better ("min" / "max" / None)
     ("rms_position_error_m", "RMS position error, t in [5, 20] s [cm]", 100.0, "{:.2f}", "min"),
     ("max_position_error_m", "max position error, t in [10, 20] s [cm]", 100.0, "{:.2f}", "min"),
     ("settling_time_s", "settling time into 0.1 m [s]", 1.0, "{:.3f}", "min"),
-    (
-        "rms_attitude_error_rad",
-        "RMS roll/pitch tracking error [deg]",
-        57.29577951308232,
-        "{:.3f}",
-        "min",
-    ),
+    ("max_tilt_deg", "max tilt [deg]", 1.0, "{:.1f}", "min"),
+    ("thrust_saturated_fraction", "thrust saturated (fraction of periods)", 1.0, "{:.4f}", "min"),
+    ("altitude_loss_m", "altitude loss below the reference [m]", 1.0, "{:.3f}", "min"),
+    ("rms_attitude_error_rad", "RMS roll/pitch tracking error [deg]", DEG, "{:.3f}", "min"),
     (
         "moment_activity",
         "moment activity: mean abs change of applied u2..u4 per period",
@@ -72,7 +78,6 @@ ROWS = [
         "{:.5f}",
         None,
     ),
-    ("thrust_saturated_fraction", "thrust saturated (fraction of periods)", 1.0, "{:.4f}", None),
     ("max_applied_thrust_n", "max applied thrust [N]", 1.0, "{:.3f}", None),
     ("max_commanded_thrust_n", "max commanded thrust [N]", 1.0, "{:.2f}", None),
     ("diverged", "diverged", None, "{}", None),
@@ -90,11 +95,17 @@ def _fmt(v: Any, scale: float | None, fmt: str) -> str:
 def _tail(m: dict[str, Any], settle: str) -> str:
     fin = _fmt(m["final_position_error_m"], 1.0, "{:.3f}")
     sat = _fmt(m["thrust_saturated_fraction"], 1.0, "{:.3f}")
-    return f"{fin} | {sat} | {settle} | {m['diverged']} |\n"
+    tilt = _fmt(m["max_tilt_deg"], 1.0, "{:.1f}")
+    return f"{fin} | {sat} | {tilt} | {settle} | {m['diverged']} |\n"
+
+
+def admissible(m: dict[str, Any]) -> bool:
+    return not BOUNDS.violations(m)
 
 
 def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
     lines = ["| metric | " + " | ".join(names) + " | best |", "|---|" + "---|" * (len(names) + 1)]
+    lines.append("| gains | " + " | ".join(TUNED_ON.get(n, "") for n in names) + " | |")
     wins: dict[str, str] = {}
     for key, label, scale, fmt, better in ROWS:
         vals = [metrics[n].get(key) for n in names]
@@ -107,6 +118,11 @@ def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
             best = names[b]
             wins[key] = best
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {best} |")
+    lines.append(
+        "| within the tuning bounds | "
+        + " | ".join("yes" if admissible(metrics[n]) else "NO" for n in names)
+        + " | |"
+    )
     mm = [metrics[n]["max_applied_moment"] for n in names]
     lines.append(
         "| max applied moment abs (u2, u3, u4) | "
@@ -129,51 +145,124 @@ def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
     text = "\n".join(lines) + "\n"
     notes = []
     for key in ("rms_position_error_m", "settling_time_s", "max_position_error_m"):
-        if key in wins and wins[key] != "ft":
+        if key in wins and not wins[key].startswith("ft"):
             notes.append(
                 f"- A tuned baseline ({wins[key]}) beats the finite-time controller on `{key}`."
             )
     if notes:
         text += "\n" + "\n".join(notes) + "\n"
     elif wins:
-        text += "\nThe finite-time controller is best on RMS, maximum error and settling time.\n"
+        text += "\nA finite-time controller is best on RMS, maximum error and settling time.\n"
     return text
 
 
+def _cell(m: dict[str, Any] | None) -> str:
+    if m is None:
+        return "failed"
+    if m["diverged"]:
+        return f"**diverged** (tilt {_fmt(m['max_tilt_deg'], 1.0, '{:.0f}')} deg)"
+    rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
+    tilt = _fmt(m["max_tilt_deg"], 1.0, "{:.0f}")
+    sat = _fmt(m["thrust_saturated_fraction"], 100.0, "{:.1f}")
+    loss = _fmt(m["altitude_loss_m"], 1.0, "{:.2f}")
+    flag = "" if admissible(m) else " (out of bounds)"
+    return f"{rms} cm, {tilt} deg, {sat} %, {loss} m{flag}"
+
+
+def scenario_table(results: dict[str, dict[str, dict]], names: tuple[str, ...]) -> str:
+    """One row per scenario: 'RMS, max tilt, thrust saturated %, altitude loss' per controller,
+    then the mean RMS of the non-diverged runs and the count of diverged ones."""
+    head = "| scenario | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
+    rows = ""
+    for sc, per in results.items():
+        rows += f"| {sc} | " + " | ".join(_cell(per.get(n)) for n in names) + " |\n"
+    mean = []
+    for n in names:
+        ms = [per[n] for per in results.values() if per.get(n) is not None]
+        ok = [m["rms_position_error_m"] for m in ms if not m["diverged"]]
+        bad = sum(1 for m in ms if m["diverged"])
+        out = sum(1 for m in ms if not admissible(m))
+        avg = f"{100 * sum(ok) / len(ok):.2f} cm" if ok else "n/a"
+        mean.append(f"mean RMS {avg}; diverged {bad}/{len(ms)}; out of bounds {out}/{len(ms)}")
+    rows += "| **all** | " + " | ".join(mean) + " |\n"
+    return head + rows
+
+
+def sweep_table(summary: dict[str, Any]) -> str:
+    meta = summary.get("meta", {})
+    names = [k for k in summary if k != "meta"]
+    text = (
+        f"{meta.get('n')} random scenarios per controller (seed {meta.get('seed')}, "
+        f"{meta.get('rate_hz')} Hz, ranges in experiments/sweep_ranges.toml), "
+        f"{meta.get('failed_runs', 0)} runs failed.\n\n"
+        "| controller | RMS median / p90 / max [cm] | max tilt median / p90 / max [deg] | "
+        "diverged |\n|---|---|---|---|\n"
+    )
+    for n in names:
+        r, t = summary[n]["rms_position_error_m"], summary[n]["max_tilt_deg"]
+        f = lambda v, k: "n/a" if v is None else f"{v * k:.2f}"  # noqa: E731
+        text += (
+            f"| {n} | {f(r['median'], 100)} / {f(r['p90'], 100)} / {f(r['max'], 100)} | "
+            f"{f(t['median'], 1)} / {f(t['p90'], 1)} / {f(t['max'], 1)} | "
+            f"{summary[n]['diverged_fraction']:.3f} |\n"
+        )
+    return text
+
+
+def _metrics(r: RunResult) -> dict[str, Any]:
+    return compute_metrics(r, r.meta["thrust_max_n"], r.meta["moment_max"])
+
+
 def run_study(
-    out: Path, params_path: str | None = None, extras: bool = True, save_runs: bool = True
+    out: Path,
+    params_path: str | None = None,
+    extras: bool = True,
+    save_runs: bool = True,
+    sweep_summary: Path | None = None,
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     base = load_params(params_path)
+    fair = fair_params(base)
     runs: dict[str, RunResult] = {}
     metrics: dict[str, Any] = {}
     t0 = time.perf_counter()
-    for name in ("ft", "pid", "smc"):
-        r = run_scenario(name, scenario=SCENARIO, params=base)
+    for name in CONTROLLERS:
+        r = run_scenario(name, scenario=SCENARIO, params=fair)
         runs[name] = r
-        metrics[name] = compute_metrics(r, base.limits.thrust_max_n, base.limits.moment_max)
+        metrics[name] = _metrics(r)
+        m = metrics[name]
         print(
-            f"{name:4s} rms {metrics[name]['rms_position_error_m'] * 100:.2f} cm  "
-            f"settle {metrics[name]['settling_time_s']} s  wall {r.wall_s:.2f} s",
+            f"{name:8s} rms {m['rms_position_error_m'] * 100:.2f} cm  tilt "
+            f"{m['max_tilt_deg']:.1f} deg  settle {m['settling_time_s']} s  wall {r.wall_s:.2f} s",
             flush=True,
         )
         if save_runs:
             save_npz(r, out / "runs" / f"{name}.npz")
     extra: dict[str, Any] = {}
     if extras:
+        sets: dict[str, dict[str, dict]] = {"train": {}, "heldout": {}}
+        for label, scenarios in (("train", TRAIN), ("heldout", HELDOUT)):
+            for sc in scenarios:
+                sets[label][sc] = {}
+                for name in CONTROLLERS:
+                    r = run_scenario(name, scenario=sc, params=fair, name=f"{name}_{sc}")
+                    sets[label][sc][name] = _metrics(r)
+            print(f"{label}: done", flush=True)
+        extra["scenario_sets"] = sets
         heavy = {}
-        for name in ("ft", "pid", "smc"):
+        for name in CONTROLLERS:
             r = run_scenario(
-                name, scenario=SCENARIO, params=base, mass_kg=HEAVY_MASS_KG, name=f"{name}_heavy"
+                name, scenario=SCENARIO, params=fair, mass_kg=HEAVY_MASS_KG, name=f"{name}_heavy"
             )
-            heavy[name] = compute_metrics(r, base.limits.thrust_max_n, base.limits.moment_max)
-            print(f"heavy {name}: diverged {heavy[name]['diverged']}", flush=True)
+            heavy[name] = _metrics(r)
         extra["heavy_vehicle"] = {
             "plant_mass_kg": HEAVY_MASS_KG,
             "controller_mass_kg": base.vehicle.mass_kg,
             **heavy,
         }
         abl = {}
+        r = run_scenario("ft", scenario=SCENARIO, params=base, name="ft_paper_limits")
+        abl["paper_limits_no_tilt_limit"] = _metrics(r)
         for label, sw in (
             ("network_off", {"network": False}),
             ("observers_off", {"observers": False}),
@@ -185,70 +274,103 @@ def run_study(
             ),
         ):
             r = run_scenario(
-                "ft", scenario=SCENARIO, params=ablation_params(base, **sw), name=f"ft_{label}"
+                "ft", scenario=SCENARIO, params=ablation_params(fair, **sw), name=f"ft_{label}"
             )
-            abl[label] = compute_metrics(r, base.limits.thrust_max_n, base.limits.moment_max)
+            abl[label] = _metrics(r)
         r = run_scenario("ft", scenario=SCENARIO, params=tilt_params(base, 30.0), name="ft_tilt30")
-        abl["tilt_limit_30deg"] = compute_metrics(
-            r, base.limits.thrust_max_n, base.limits.moment_max
-        )
+        abl["tilt_limit_30deg"] = _metrics(r)
         extra["ft_ablations"] = abl
-        alt = {}
-        for label, (ctrl, p) in alternative_tunings(base).items():
-            r = run_scenario(ctrl, scenario=SCENARIO, params=p, name=label)
-            alt[label] = compute_metrics(r, base.limits.thrust_max_n, base.limits.moment_max)
-        extra["alternative_tunings"] = alt
+        former = {}
+        for label, (ctrl, p) in former_baselines(base).items():
+            former[label] = {}
+            for sc in (SCENARIO, "strong_disturbance", "heavy"):
+                r = run_scenario(ctrl, scenario=sc, params=p, name=f"{label}_{sc}")
+                former[label][sc] = _metrics(r)
+        extra["former_baselines"] = former
         print(
             "ablations: "
             + ", ".join(f"{k} {v['rms_position_error_m'] * 100:.2f} cm" for k, v in abl.items())
         )
+    sweep = None
+    if sweep_summary is not None and sweep_summary.exists():
+        sweep = json.loads(sweep_summary.read_text())
+        extra["sweep"] = sweep
     metrics["extra"] = extra
     metrics["meta"] = {
         "scenario": SCENARIO,
         "rate_hz": 1000.0,
         "state": "true state (no sensors)",
+        "limits": "vehicle's thrust/moment limits, tilt limit "
+        f"{TILT_LIMIT_DEG:g} deg for every controller",
+        "tuned_on": list(TRAIN),
+        "heldout": list(HELDOUT),
+        "bounds": dataclasses.asdict(BOUNDS),
         "rms_window_s": [5.0, 20.0],
         "max_window_s": [10.0, 20.0],
         "settling_band_m": 0.1,
         "wall_s": time.perf_counter() - t0,
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    table = "# The paper's comparison (scenarios/paper.toml, 1 kHz, true state)\n\n"
-    table += make_table(metrics, ("ft", "pid", "smc"))
-    if extra:
-        table += "\n## Checks\n\n| run | RMS [5, 20] s [cm] | final error [m] | thrust saturated "
-        table += "| settling [s] | diverged |\n|---|---|---|---|---|---|\n"
-        for name, m in extra["heavy_vehicle"].items():
-            if isinstance(m, dict):
-                rms = _fmt(m["rms_position_error_m"], 100.0, "{:.1f}")
-                settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
-                table += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N) | {rms} | "
-                table += _tail(m, settle)
-        for name, m in extra["ft_ablations"].items():
-            rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
-            settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
-            table += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
-        table += (
-            "\n## Baselines tuned for settling instead of RMS (same grid, same admissibility)\n\n"
-            "| run | RMS [5, 20] s [cm] | max [10, 20] s [cm] | settling [s] | beats ft on |\n"
-            "|---|---|---|---|---|\n"
-        )
-        ft = metrics["ft"]
-        for name, m in extra["alternative_tunings"].items():
-            wins = [
-                k
-                for k in ("rms_position_error_m", "max_position_error_m", "settling_time_s")
-                if m[k] is not None and ft[k] is not None and m[k] < ft[k]
-            ]
-            table += (
-                f"| {name} | {_fmt(m['rms_position_error_m'], 100.0, '{:.2f}')} | "
-                f"{_fmt(m['max_position_error_m'], 100.0, '{:.2f}')} | "
-                f"{_fmt(m['settling_time_s'], 1.0, '{:.3f}')} | {', '.join(wins) or '-'} |\n"
-            )
-    (out / "table.md").write_text(table)
+    (out / "table.md").write_text(report(metrics, sweep_summary if sweep else None))
     paths = figures.all_figures(runs, out)
     print(f"wrote {out / 'metrics.json'}, {out / 'table.md'} and {len(paths)} figures", flush=True)
     return metrics
+
+
+def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
+    extra = metrics["extra"]
+    b = BOUNDS
+    text = (
+        "# The paper's comparison (scenarios/paper.toml, 1 kHz, true state)\n\n"
+        f"Every controller flies with the vehicle's limits (9 N, 8) and a {TILT_LIMIT_DEG:g} deg "
+        "tilt limit. Tuned rows were tuned by `python -m experiments.tuning` on "
+        f"{', '.join(TRAIN)} under one set of rules (docs/controller.md): same budget, "
+        f"objective (mean RMS), rate and true state; admissible only if, on every training "
+        f"scenario, max tilt <= {b.max_tilt_deg:g} deg, thrust saturated <= "
+        f"{b.max_thrust_saturated_fraction:.0%} of periods, altitude loss <= "
+        f"{b.max_altitude_loss_m:g} m, moment activity <= {b.max_moment_activity:g}, no "
+        "divergence.\n\n"
+    )
+    text += make_table(metrics, CONTROLLERS)
+    if not extra:
+        return text
+    cell_doc = (
+        "Each cell: RMS [5, 20] s, max tilt, thrust saturated (% of periods), altitude loss;"
+        " 'out of bounds' = outside the tuning bounds above.\n\n"
+    )
+    sets = extra["scenario_sets"]
+    text += "\n## Training scenarios (what the tuned rows were tuned on)\n\n" + cell_doc
+    text += scenario_table(sets["train"], CONTROLLERS)
+    text += "\n## Held-out scenarios (none of them seen by the tuning)\n\n" + cell_doc
+    text += scenario_table(sets["heldout"], CONTROLLERS)
+    text += "\n## Sweep (`make sweep`)\n\n"
+    if "sweep" in extra:
+        text += f"From {sweep_path}:\n\n" + sweep_table(extra["sweep"])
+    else:
+        text += "No results/sweep/summary.json: run `make sweep` first, then `make paper`.\n"
+    text += (
+        "\n## Checks\n\n| run | RMS [5, 20] s [cm] | final error [m] | thrust saturated "
+        "| max tilt [deg] | settling [s] | diverged |\n|---|---|---|---|---|---|---|\n"
+    )
+    for name, m in extra["heavy_vehicle"].items():
+        if isinstance(m, dict):
+            rms = _fmt(m["rms_position_error_m"], 100.0, "{:.1f}")
+            settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
+            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N) | {rms} | "
+            text += _tail(m, settle)
+    for name, m in extra["ft_ablations"].items():
+        rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
+        settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
+        text += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
+    text += (
+        "\n## The former baselines (RMS-optimal on the paper scenario alone, no bounds, no "
+        "tilt limit)\n\n" + cell_doc
+    )
+    former = extra["former_baselines"]
+    scen = list(next(iter(former.values())))
+    per_sc = {sc: {k: former[k].get(sc) for k in former} for sc in scen}
+    text += scenario_table(per_sc, tuple(former))
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -256,11 +378,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results/paper", help="output directory")
     ap.add_argument("--params", default=None, help="controller gains TOML (default: gains.toml)")
     ap.add_argument(
-        "--no-extras", action="store_true", help="skip the heavy-vehicle and ablation runs"
+        "--no-extras", action="store_true", help="skip the scenario sets, checks and ablations"
     )
     ap.add_argument("--no-npz", action="store_true", help="do not write the time series")
+    ap.add_argument(
+        "--sweep", default="results/sweep/summary.json", help="sweep summary to include if present"
+    )
     a = ap.parse_args(argv)
-    run_study(Path(a.out), a.params, extras=not a.no_extras, save_runs=not a.no_npz)
+    run_study(
+        Path(a.out),
+        a.params,
+        extras=not a.no_extras,
+        save_runs=not a.no_npz,
+        sweep_summary=Path(a.sweep),
+    )
     return 0
 
 

@@ -129,7 +129,9 @@ class UncertaintyParams:
 class DisturbanceParams:
     """External disturbances D_t (m/s^2, world ENU) and D_tau (rad/s^2, on Omega_dot).
 
-    model = "paper":    D_t = A_t sin(w t + phase), D_tau = A_tau sin(w t + phase), per axis
+    model = "paper":    D_t,i = A_t,i sin(w_t,i t + phase_t,i), D_tau,i likewise with its own
+                        amplitude, frequency and phase per axis (omega_radps and phase_rad
+                        are the shorthand for every axis left out)
     model = "constant": D_t = force_constant_mps2, D_tau = torque_constant_radps2
     model = "gust":     constants above + a seeded sum of sinusoids per axis with the given
                         RMS and frequencies log-spaced in band_hz, random phases (seeded)
@@ -145,8 +147,25 @@ class DisturbanceParams:
     torque_amplitude_radps2: Vec3 = field(
         default=(4.0, 4.0, 4.0), metadata=spec(unit="rad/s^2", doc="paper: A_tau")
     )
-    omega_radps: float = field(default=1.0, metadata=_nonneg("rad/s", "paper: sin(w t)"))
-    phase_rad: float = field(default=0.0, metadata=spec(unit="rad", doc="paper: phase"))
+    omega_radps: float = field(
+        default=1.0, metadata=_nonneg("rad/s", "paper: sin(w t), shorthand for all six axes")
+    )
+    phase_rad: float = field(
+        default=0.0, metadata=spec(unit="rad", doc="paper: phase, shorthand for all six axes")
+    )
+    # Per axis and per disturbance; each left out falls back on the scalar shorthand above.
+    force_omega_radps: Vec3 | None = field(
+        default=None, metadata=_nonneg("rad/s", "paper: w of D_t per axis (x, y, z)")
+    )
+    force_phase_rad: Vec3 | None = field(
+        default=None, metadata=spec(unit="rad", doc="paper: phase of D_t per axis")
+    )
+    torque_omega_radps: Vec3 | None = field(
+        default=None, metadata=_nonneg("rad/s", "paper: w of D_tau per axis (phi, theta, psi)")
+    )
+    torque_phase_rad: Vec3 | None = field(
+        default=None, metadata=spec(unit="rad", doc="paper: phase of D_tau per axis")
+    )
     force_constant_mps2: Vec3 = field(
         default=(0.0, 0.0, 0.0), metadata=spec(unit="m/s^2", doc="constant, gust: mean D_t")
     )
@@ -165,6 +184,19 @@ class DisturbanceParams:
     gust_components: int = field(
         default=6, metadata=spec(min=1, max=64, doc="gust: sinusoids per axis")
     )
+
+    def sinusoid_axes(self) -> tuple[tuple[Vec3, Vec3, Vec3], tuple[Vec3, Vec3, Vec3]]:
+        """model "paper": ((A, w, phase) of D_t, (A, w, phase) of D_tau), each a 3-vector,
+        the scalar shorthand filled in where the per-axis key is left out."""
+        w3, ph3 = (self.omega_radps,) * 3, (self.phase_rad,) * 3
+        return (
+            (self.force_amplitude_mps2, self.force_omega_radps or w3, self.force_phase_rad or ph3),
+            (
+                self.torque_amplitude_radps2,
+                self.torque_omega_radps or w3,
+                self.torque_phase_rad or ph3,
+            ),
+        )  # type: ignore[return-value]
 
     def validate(self) -> None:
         lo, hi = self.gust_band_hz
@@ -204,6 +236,32 @@ class SensorParams:
     gps_fix_type: int = field(default=3, metadata=spec(min=0, max=8, doc="3 = 3D fix"))
 
 
+TrajectoryParam = float | str | bool | tuple[float, ...] | tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceParams:
+    """What the vehicle is asked to fly: a trajectory of the autopilot's library by name, with
+    its parameters (docs/controller.md, "Reference trajectories"), in the plant's frame and
+    time (world ENU, t = 0 at the scenario's start). The plant never reads it; experiments and
+    the SIL runs hand it to the controller side. Names and parameters are checked where the
+    library is (experiments.scenario_reference), with the same 'file: key: problem' errors."""
+
+    trajectory: str = field(default="paper", metadata=spec(doc="trajectory name (paper, step...)"))
+    params: dict[str, TrajectoryParam] = field(
+        default_factory=dict, metadata=spec(doc="its keyword parameters, e.g. end_m = [1, 0, 2]")
+    )
+
+    def validate(self) -> None:
+        if not self.trajectory:
+            raise ValueError("trajectory: must name a trajectory")
+        if not isinstance(self.params, dict):
+            raise ValueError(f"params: expected a table, got {type(self.params).__name__}")
+        for k, v in self.params.items():
+            if not isinstance(v, int | float | str | bool | list | tuple):
+                raise ValueError(f"params.{k}: a number, string, bool or list, got {v!r}")
+
+
 @dataclass(frozen=True, slots=True)
 class Scenario:
     """One simulated flight: initial state, disturbances, uncertainty, sensors, duration.
@@ -223,6 +281,14 @@ class Scenario:
     uncertainty: UncertaintyParams = field(default_factory=UncertaintyParams)
     disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
     sensors: SensorParams = field(default_factory=SensorParams)
+    reference: ReferenceParams = field(default_factory=ReferenceParams)
+    vehicle: str = field(
+        default="",
+        metadata=spec(
+            doc="vehicle file or packaged name flown in this scenario; empty = the paper's"
+            " (a --vehicle option overrides it)"
+        ),
+    )
 
     def validate(self) -> None:
         g = self.ground
@@ -258,6 +324,19 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     if p is None:
         return Scenario()
     return _load(Scenario, p)
+
+
+def vehicle_for(
+    sc: Scenario, vehicle: str | Path | None = None, source: str | Path = "<scenario>"
+) -> VehicleParams:
+    """The vehicle a scenario flies: `vehicle` when given, else the scenario's `vehicle` key,
+    else the paper's. A bad scenario vehicle reads 'scenario file: vehicle: ...'."""
+    if vehicle is not None or not sc.vehicle:
+        return load_vehicle(vehicle)
+    try:
+        return load_vehicle(sc.vehicle)
+    except ConfigError as e:
+        raise ConfigError(str(source), "vehicle", f"{sc.vehicle!r}: {e}") from None
 
 
 def _load(cls, p: Path):

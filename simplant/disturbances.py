@@ -18,18 +18,25 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
 class PaperDisturbance:
-    """The paper's D_t = [sin t]*3, D_tau = [4 sin t]*3 (amplitudes, rate, phase configurable)."""
+    """The paper's D_t = [sin t]*3, D_tau = [4 sin t]*3, generalised per axis: each of the six
+    channels has its own amplitude, frequency and phase (DisturbanceParams.sinusoid_axes)."""
 
     def __init__(self, p: DisturbanceParams) -> None:
-        self._at = p.force_amplitude_mps2
-        self._ar = p.torque_amplitude_radps2
-        self._w = p.omega_radps
-        self._ph = p.phase_rad
+        (at, wt, pt), (ar, wr, pr) = p.sinusoid_axes()
+        self._a = tuple(at) + tuple(ar)
+        self._w = tuple(wt) + tuple(wr)
+        self._ph = tuple(pt) + tuple(pr)
+        # the paper's own case (one frequency and phase): one sin per call
+        self._common = len(set(self._w)) == 1 and len(set(self._ph)) == 1
 
     def __call__(self, t_s: float) -> tuple[Vec3, Vec3]:
-        s = math.sin(self._w * t_s + self._ph)
-        at, ar = self._at, self._ar
-        return (at[0] * s, at[1] * s, at[2] * s), (ar[0] * s, ar[1] * s, ar[2] * s)
+        a = self._a
+        if self._common:
+            s = math.sin(self._w[0] * t_s + self._ph[0])
+            return (a[0] * s, a[1] * s, a[2] * s), (a[3] * s, a[4] * s, a[5] * s)
+        w, ph, sin = self._w, self._ph, math.sin
+        v = [a[i] * sin(w[i] * t_s + ph[i]) for i in range(6)]
+        return (v[0], v[1], v[2]), (v[3], v[4], v[5])
 
 
 class ConstantDisturbance:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from simplant import model
-from simplant.config import Scenario, VehicleParams, load_scenario, load_vehicle
+from simplant.config import Scenario, VehicleParams, load_scenario, load_vehicle, vehicle_for
 from simplant.disturbances import make_disturbance
 from simplant.model import Inputs, State, Vec3
 from simplant.sensors import SensorFrame, SensorModel
@@ -100,8 +100,11 @@ class Plant:
         physics_rate_hz: float | None = None,
     ) -> Plant:
         """Build from a vehicle and a scenario file (None: the paper's). Bare names such as
-        'hover' are looked up among the packaged files. Raises ConfigError on a bad file."""
-        return cls(load_vehicle(vehicle), load_scenario(scenario), seed, ideal, physics_rate_hz)
+        'hover' are looked up among the packaged files; without `vehicle`, the scenario's own
+        `vehicle` key (if any) names it. Raises ConfigError on a bad file."""
+        sc = load_scenario(scenario)
+        veh = vehicle_for(sc, vehicle, scenario or "<paper scenario>")
+        return cls(veh, sc, seed, ideal, physics_rate_hz)
 
     # -- lifecycle -------------------------------------------------------------------------
     def reset(self) -> None:

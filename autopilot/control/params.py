@@ -184,6 +184,9 @@ class ControlParams:
     vehicle: VehicleNominal = field(default_factory=VehicleNominal)
     limits: Limits = field(default_factory=Limits)
     ft: FiniteTimeGains = field(default_factory=FiniteTimeGains)
+    # The same law with gains tuned by experiments/tuning.py (controller "ft_tuned"); the
+    # dataclass default is the paper's table, gains.toml holds the tuned values.
+    ft_tuned: FiniteTimeGains = field(default_factory=FiniteTimeGains)
     pid: PIDGains = field(default_factory=PIDGains)
     smc: SMCGains = field(default_factory=SMCGains)
 

@@ -1,27 +1,23 @@
-"""Sliding-mode baseline with a boundary layer, position and attitude loops.
+"""Sliding-mode baseline with a boundary layer (the laws only; the cascade is
+autopilot.control.cascade).
 
 Per axis, with e = actual - desired: s = e_dot + lam e and
     accel = ref_ddot - lam e_dot - k_lin s - k_sw sat(s / phi)
 (sat(.) = clamp to [-1, 1]: the boundary layer of width phi replaces sign(s) and removes the
-chattering a 1 kHz discrete loop would otherwise show). The position accel plus g e3 is the
-specific thrust vector, turned into (u1, phi_d, theta_d) exactly as for the other
-controllers; the attitude accel becomes moments through the nominal model.
+chattering a 1 kHz discrete loop would otherwise show). Stateless.
 """
 
 from __future__ import annotations
 
-import math
-
-from autopilot.control.common import (
-    AttitudeReference,
-    clamp,
-    moments_from_angular_accel,
-    saturate_inputs,
-    thrust_attitude_from_accel,
+from autopilot.control.cascade import (
+    CascadeController,
+    Internals,
+    attitude_errors,
+    position_errors,
 )
+from autopilot.control.common import clamp
 from autopilot.control.params import ControlParams, SMCAxes
-from autopilot.types import ControlOutput, Reference, VehicleState
-from quadsil.frames import wrap_pi
+from autopilot.types import Reference, Vec3, VehicleState
 
 
 def smc_accel(e: float, e_dot: float, ref_ddot: float, ax: SMCAxes, i: int) -> tuple[float, float]:
@@ -36,66 +32,27 @@ def smc_accel(e: float, e_dot: float, ref_ddot: float, ax: SMCAxes, i: int) -> t
     return acc, s
 
 
-class SMCController:
+class SMCController(CascadeController):
     name = "smc"
 
     def __init__(self, params: ControlParams | None = None) -> None:
-        self.params = params or ControlParams()
-        cf = self.params.smc.command_filter
-        self.att_ref = AttitudeReference(cf.omega_n_radps, cf.zeta)
-        self._tilt = math.radians(self.params.limits.tilt_max_deg)
+        p = params or ControlParams()
+        super().__init__(p, p.smc.command_filter)
 
-    @property
-    def hover_thrust_n(self) -> float:
-        """m g of the nominal vehicle (N)."""
-        return self.params.vehicle.mass_kg * self.params.vehicle.g_mps2
-
-    def reset(self) -> None:
-        self.att_ref.reset()
-
-    def update(self, t_s: float, state: VehicleState, ref: Reference, dt_s: float) -> ControlOutput:
-        p = self.params
-        g, lim, veh = p.smc, p.limits, p.vehicle
-        xi, v = state.position_m, state.velocity_mps
-        eta, om = state.euler_rad, state.euler_rate_radps
-        acc = [0.0, 0.0, 0.0]
-        s_pos = [0.0, 0.0, 0.0]
+    def position_law(
+        self, state: VehicleState, ref: Reference, dt_s: float
+    ) -> tuple[Vec3, Internals]:
+        acc, s = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         for i in range(3):
-            e = xi[i] - ref.position_m[i]
-            e_dot = v[i] - ref.velocity_mps[i]
-            acc[i], s_pos[i] = smc_accel(e, e_dot, ref.accel_mps2[i], g.position, i)
-        u1, phi_raw, theta_raw, *_ = thrust_attitude_from_accel(
-            acc[0],
-            acc[1],
-            acc[2] + veh.g_mps2,
-            ref.yaw_rad,
-            veh.mass_kg,
-            lim.ua_z_min_mps2,
-            self._tilt,
-        )
-        etad, etad_dot, etad_ddot = self.att_ref.sample(
-            phi_raw, theta_raw, ref.yaw_rad, ref.yaw_rate_radps, ref.yaw_accel_radps2
-        )
-        alpha = [0.0, 0.0, 0.0]
-        s_att = [0.0, 0.0, 0.0]
+            e, e_dot = position_errors(state, ref, i)
+            acc[i], s[i] = smc_accel(e, e_dot, ref.accel_mps2[i], self.params.smc.position, i)
+        return (acc[0], acc[1], acc[2]), {"s_pos": tuple(s)}
+
+    def attitude_law(
+        self, eta: Vec3, om: Vec3, etad: Vec3, etad_dot: Vec3, etad_ddot: Vec3, dt_s: float
+    ) -> tuple[Vec3, Internals]:
+        alpha, s = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         for i in range(3):
-            e = eta[i] - etad[i]
-            if i == 2:
-                e = wrap_pi(e)
-            alpha[i], s_att[i] = smc_accel(e, om[i] - etad_dot[i], etad_ddot[i], g.attitude, i)
-        m2, m3, m4 = moments_from_angular_accel(
-            (alpha[0], alpha[1], alpha[2]), om, veh.inertia_kgm2, veh.arm_m
-        )
-        u_cmd = (u1, m2, m3, m4)
-        u_app = saturate_inputs(u_cmd, lim.thrust_min_n, lim.thrust_max_n, lim.moment_max)
-        self.att_ref.advance(phi_raw, theta_raw, dt_s)
-        internals = {
-            "s_pos": tuple(s_pos),
-            "s_att": tuple(s_att),
-            "phi_d": etad[0],
-            "theta_d": etad[1],
-            "psi_d": etad[2],
-            "phi_d_raw": phi_raw,
-            "theta_d_raw": theta_raw,
-        }
-        return ControlOutput(u_cmd, u_app, internals)
+            e, e_dot = attitude_errors(eta, om, etad, etad_dot, i)
+            alpha[i], s[i] = smc_accel(e, e_dot, etad_ddot[i], self.params.smc.attitude, i)
+        return (alpha[0], alpha[1], alpha[2]), {"s_att": tuple(s)}

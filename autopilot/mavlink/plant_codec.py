@@ -73,9 +73,27 @@ def odometry_from_msg(m) -> OdometryMeasurement:
     )
 
 
-def actuator_fields(u_applied, armed: bool, lockstep: bool) -> tuple[list[float], int, int]:
-    """(controls[16], mode, flags) of HIL_ACTUATOR_CONTROLS for the applied inputs."""
-    controls = wire.controls_from_inputs(u_applied) if armed else [0.0] * 16
+def actuator_fields(
+    u_applied,
+    armed: bool,
+    lockstep: bool,
+    thrust_full_n: float = wire.THRUST_MAX_N,
+    moment_full: float = wire.MOMENT_MAX,
+) -> tuple[list[float], int, int]:
+    """(controls[16], mode, flags) of HIL_ACTUATOR_CONTROLS for the applied inputs, normalised
+    by the full scale (the autopilot's limits.thrust_max_n / moment_max)."""
+    controls = (
+        wire.controls_from_inputs(u_applied, thrust_full_n, moment_full) if armed else [0.0] * 16
+    )
     mode = wire.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     flags = wire.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
     return controls, mode, flags
+
+
+def full_scale_announcement(thrust_full_n: float, moment_full: float) -> list[tuple[bytes, float]]:
+    """(name, value) of the NAMED_VALUE_FLOATs that tell the plant our full scale
+    (quadsil.wire.FULL_THRUST_NAME / FULL_MOMENT_NAME); a foreign plant ignores them."""
+    return [
+        (wire.FULL_THRUST_NAME.encode(), float(thrust_full_n)),
+        (wire.FULL_MOMENT_NAME.encode(), float(moment_full)),
+    ]

@@ -20,6 +20,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -73,8 +74,11 @@ def run_sil(
     zenoh: bool = False,
     timeout_s: float = 300.0,
     extra_autopilot: list[str] | None = None,
+    vehicle: str | Path | None = None,
 ) -> SilRun:
-    """Fly `scenario` for `duration_s` simulated seconds through both processes (lockstep)."""
+    """Fly `scenario` for `duration_s` simulated seconds through both processes (lockstep).
+    `vehicle`: the plant's vehicle file (None: the scenario's `vehicle` key, else the paper's).
+    """
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     pp = _free_port(socket.SOCK_DGRAM)
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,6 +90,8 @@ def run_sil(
         ]  # fmt: skip
         if physics_rate_hz:
             plant_cmd += ["--physics-rate", f"{physics_rate_hz:g}"]
+        if vehicle:
+            plant_cmd += ["--vehicle", str(vehicle)]
         ap_cmd = [
             sys.executable, "-m", "autopilot", "--plant", f"udpout:127.0.0.1:{pp}",
             "--gcs", "none", "--api", "none", "--rate", f"{rate_hz:g}",
@@ -130,22 +136,112 @@ def paper_reference(t: np.ndarray) -> np.ndarray:
     return np.column_stack([np.sin(t), np.cos(t), -0.3 * t])
 
 
-def tracking_metrics(run: SilRun) -> dict[str, float | None]:
-    """The paper study's position metrics (experiments.metrics' definitions) of a SIL run."""
+def tracking_metrics(
+    run: SilRun, reference: Any = None, thrust_max_n: float | None = None
+) -> dict[str, Any]:
+    """The comparison's metrics (experiments.metrics.flight_metrics) of a SIL run, against
+    `reference` (a trajectory; None: the paper's). Thrust saturation through the processes is
+    the fraction of steps with the applied thrust at `thrust_max_n` (the wire clamps before
+    the plant sees a command, so "commanded above the limit" is not observable here)."""
+    from experiments.metrics import flight_metrics
+
     t = run.t
-    err = np.linalg.norm(run.position - paper_reference(t), axis=1)
-    w = (t >= 5.0) & (t <= 20.0)
-    w2 = (t >= 10.0) & (t <= 20.0)
-    out: dict[str, float | None] = {
-        "rms_position_error_m": float(np.sqrt(np.mean(err[w] ** 2))) if w.any() else None,
-        "max_position_error_m": float(err[w2].max()) if w2.any() else None,
-        "final_position_error_m": float(err[-1]),
-    }
-    outside = np.nonzero(err > 0.1)[0]
-    out["settling_time_s"] = (
-        float(t[0])
-        if outside.size == 0
-        else (float(t[outside[-1] + 1]) if outside[-1] + 1 < len(t) else None)
-    )
+    if reference is None:
+        ref = paper_reference(t)
+    else:
+        ref = np.array([reference.sample(float(x)).position_m for x in t])
+    euler = np.column_stack([run.log["phi_rad"], run.log["theta_rad"], run.log["psi_rad"]])
+    at_limit = None
+    if thrust_max_n is not None:
+        at_limit = run.log["u1_app"] >= thrust_max_n * (1.0 - 1e-6)
+    out = flight_metrics(t, run.position, ref, euler, at_limit)
+    out["final_position_error_m"] = float(np.linalg.norm(run.position[-1] - ref[-1]))
+    out["max_applied_thrust_n"] = float(np.max(run.log["u1_app"]))
     out["speed_factor"] = run.speed_factor()
     return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def scenario_params(
+    folder: Path,
+    scenario: str = "paper",
+    vehicle: str | None = None,
+    estimator: str = "truth",
+    rate_hz: float = 1000.0,
+    limits: tuple[float, float] | None = None,
+) -> tuple[Path, Any, Any]:
+    """Write the autopilot's parameter and gains files for a scenario into `folder`:
+    autostart of the scenario's [reference] in the plant's frame and time, the estimator,
+    and the autopilot's limits set to the vehicle's full scale (as an operator sets QS_U1_MAX,
+    QS_MOM_MAX), or to `limits` (thrust N, moment) when given. (params path, trajectory,
+    vehicle params)."""
+    from experiments.closed_loop import scenario_reference
+    from simplant.config import load_scenario, vehicle_for
+
+    sc = load_scenario(scenario)
+    veh = vehicle_for(sc, vehicle, scenario)
+    traj = scenario_reference(sc, str(scenario))
+    thrust, moment = limits if limits is not None else (veh.thrust_max_n, veh.moment_max)
+    gains = folder / "gains_limits.toml"
+    gains.write_text(
+        "# the paper's gains (gains.toml defaults) with the vehicle's limits\n[limits]\n"
+        f"thrust_max_n = {thrust!r}\nmoment_max = {moment!r}\n"
+    )
+    lines = [
+        f"[loop]\nrate_hz = {float(rate_hz)!r}\n",
+        f'[estimator]\nname = "{estimator}"\n'
+        f"params = {json.dumps(str(HERE / 'estimator_paper.toml'))}\n",
+        f"[controller]\nparams = {json.dumps(str(gains))}\n",
+        f"[flight]\nautostart_trajectory = {json.dumps(sc.reference.trajectory)}\n",
+    ]
+    if sc.reference.params:
+        lines.append(
+            "[flight.autostart_params]\n"
+            + "".join(f"{k} = {_toml_value(v)}\n" for k, v in sc.reference.params.items())
+        )
+    params = folder / "autopilot.toml"
+    params.write_text("\n".join(lines))
+    return params, traj, veh
+
+
+def run_scenario_sil(
+    scenario: str = "paper",
+    vehicle: str | None = None,
+    controller: str = "ft",
+    estimator: str = "truth",
+    rate_hz: float = 1000.0,
+    seed: int = 0,
+    duration_s: float | None = None,
+    limits: tuple[float, float] | None = None,
+    timeout_s: float = 300.0,
+) -> tuple[SilRun, dict[str, Any]]:
+    """A scenario file through the processes, with its vehicle and reference: (run, metrics)."""
+    from simplant.config import load_scenario
+
+    dur = duration_s if duration_s is not None else load_scenario(scenario).duration_s
+    with tempfile.TemporaryDirectory() as tmp:
+        params, traj, veh = scenario_params(
+            Path(tmp), scenario, vehicle, estimator, rate_hz, limits
+        )
+        run = run_sil(
+            scenario=scenario,
+            params=params,
+            duration_s=dur,
+            rate_hz=rate_hz,
+            seed=seed,
+            controller=controller,
+            vehicle=vehicle,
+            timeout_s=timeout_s,
+        )
+    return run, tracking_metrics(run, traj, veh.thrust_max_n)

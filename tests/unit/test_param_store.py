@@ -58,7 +58,7 @@ def test_get_reads_the_dataclasses_and_defaults_match(store):
         assert store.get(d.name) == d.default, d.name
     assert store.get("FT_K1_Y") == ControlParams().ft.k1[1] == 3.0
     assert store.get("QS_CTRL") == 0.0  # "ft"
-    assert store.definition("QS_CTRL").choices == ("ft", "pid", "smc")
+    assert store.definition("QS_CTRL").choices == ("ft", "pid", "smc", "ft_tuned")
 
 
 def test_set_changes_only_its_field_and_notifies(store):
@@ -83,7 +83,7 @@ def test_set_changes_only_its_field_and_notifies(store):
         ("FT_K1_X", math.inf, "finite"),
         ("MIS_TAKEOFF_ALT", 1000.0, "must be <= 100"),
         ("FT_VA", 1.5, "must be <= 1"),
-        ("QS_CTRL", 3, "0..2"),
+        ("QS_CTRL", 4, "0..3"),
         ("QS_CTRL", 1.5, "integer"),
         ("FT_ABL_NET", 2, "0 or 1"),
         ("NAV_DLL_ACT", 4, "not one of"),
