@@ -24,7 +24,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadsil import wire
+from quadsil import supervise, wire
 
 TARGET_STEPS_PER_S = 2000.0
 REPO = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ def _free_port() -> int:
 def run_process(steps: int, rate_hz: float = 500.0, scenario: str = "paper") -> dict:
     """Start `python -m simplant`, do `steps` lockstep exchanges, return figures."""
     port = _free_port()
-    proc = subprocess.Popen(
+    proc = supervise.spawn(
         [
             sys.executable,
             "-m",
@@ -50,9 +50,11 @@ def run_process(steps: int, rate_hz: float = 500.0, scenario: str = "paper") -> 
             f"{rate_hz:g}",
             "--scenario",
             scenario,
+            "--speed-factor",
+            "max",
         ],
         cwd=REPO,
-        env=dict(os.environ, MAVLINK20="1"),
+        env=supervise.python_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -86,9 +88,7 @@ def run_process(steps: int, rate_hz: float = 500.0, scenario: str = "paper") -> 
         wall = time.perf_counter() - t0
         sock.close()
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        out, _err = proc.communicate(timeout=10)
+        out = supervise.finish(proc, 10.0, signal.SIGTERM)
     stats = {}
     for ln in out.splitlines():
         if ln.startswith("simplant: stats "):

@@ -105,7 +105,8 @@ def run_n(n: int, a: argparse.Namespace, tmp: Path) -> ScaleRow:
         for ap in aps:
             ap.wait_line("autopilot: sysid", 120.0)
         for i, port in enumerate(ports):
-            pa = [*plant_args(port, "hover", a.rate, i), "--duration", f"{a.duration:g}"]
+            pa = [*plant_args(port, "hover", a.rate, i), "--duration", f"{a.duration:g}",
+                  "--speed-factor", "max"]  # fmt: skip
             plants.append(Child(pa))
         for p in plants:
             p.wait_line("simplant: link", 60.0)

@@ -379,8 +379,8 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
     plant_cmd = plant_args(port, PHASES[name][0], cfg.rate_hz, cfg.seed)
     ap_cmd = autopilot_args(port, cfg.rate_hz, timing_json, cfg.autopilot_cpu, cfg.priority)
     ap_cmd += ["--gcs", "none", "--api", "none", "--params", str(params)]
-    if cfg.lockstep:
-        plant_cmd += ["--duration", f"{seconds:g}"]
+    if cfg.lockstep:  # unpaced: the benchmark measures how fast lockstep can go
+        plant_cmd += ["--duration", f"{seconds:g}", "--speed-factor", "max"]
         if cfg.spin_us:
             plant_cmd += ["--spin-us", f"{cfg.spin_us:g}"]
             ap_cmd += ["--spin-us", f"{cfg.spin_us:g}"]

@@ -71,6 +71,7 @@ class DemoConfig:
     second: str = "circle"
     takeoff_alt_m: float = 8.0
     realtime: bool = False
+    speed_factor: str = "max"  # lockstep unpaced: the demo's flight is over in ~1 min
     scenario: str = "paper-ground"  # built in (above), or a simplant scenario name / TOML
     seed: int = 1
 
@@ -100,6 +101,7 @@ def _run_demo(cfg: DemoConfig, console: Console, timeout_s: float) -> dict:
         Path(scenario).write_text(PAPER_GROUND_SCENARIO)
     scfg = SitlConfig(
         lockstep=not cfg.realtime,
+        speed_factor=cfg.speed_factor,
         scenario=scenario,
         seed=cfg.seed,
         plant_port=free_port(),

@@ -34,6 +34,9 @@ from quadsil import supervise, wire
 @dataclass
 class SitlConfig:
     lockstep: bool = True
+    # simplant --speed-factor (PX4_SIM_SPEED_FACTOR): lockstep held to F x real time; "max"
+    # = unpaced (tests, benchmarks); 1 for an interactive session, as PX4 SITL
+    speed_factor: str = "1"
     scenario: str | None = "hover"  # name or TOML path; hover: on the ground, ground plane on
     vehicle: str | None = None  # name or TOML path (simplant --vehicle)
     params: str | None = None  # autopilot parameter TOML
@@ -52,6 +55,12 @@ class SitlConfig:
     estimator: str | None = None
     log_dir: Path = field(default_factory=lambda: Path("runs/sitl"))
     python: str = sys.executable
+
+    @property
+    def mode_text(self) -> str:
+        if not self.lockstep:
+            return "real time"
+        return f"lockstep, speed factor {self.speed_factor}"
 
     @property
     def gcs_listen_url(self) -> str:
@@ -89,6 +98,8 @@ class SitlConfig:
         a = ["-m", "simplant", "--link", f"udpin:127.0.0.1:{self.plant_port}"]
         if not self.lockstep:
             a.append("--realtime")
+        else:
+            a += ["--speed-factor", self.speed_factor]
         if self.scenario:
             a += ["--scenario", self.scenario]
         if self.vehicle:
@@ -377,8 +388,8 @@ def run_fleet(cfg: SitlConfig, vehicles: int, ready_timeout_s: float,
         try:
             fleet.start()
             console.print(
-                f"starting {vehicles} x simplant + autopilot "
-                f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}/<i>"
+                f"starting {vehicles} x simplant + autopilot ({cfg.mode_text}), "
+                f"logs in {cfg.log_dir}/<i>"
             )
             wait_fleet_ready(fleet, ready_timeout_s)
             rows = fleet.rows()
@@ -417,10 +428,7 @@ def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, 
     with supervise.parent_signals_as_interrupt():
         try:
             sitl.start()
-            console.print(
-                f"starting simplant + autopilot "
-                f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}"
-            )
+            console.print(f"starting simplant + autopilot ({cfg.mode_text}), logs in {cfg.log_dir}")
             wait_ready(sitl, ready_timeout_s)
             t = Table(title="SIL stack ready", show_header=False)
             for k, v in sitl.endpoints().items():

@@ -1,6 +1,7 @@
 """`simplant`: the plant as a MAVLink HIL simulator process (as jMAVSim or Gazebo for PX4).
 
-    simplant --link udpin:127.0.0.1:4560 [--realtime] [--rate HZ] [--physics-rate HZ]
+    simplant --link udpin:127.0.0.1:4560 [--realtime | --speed-factor F|max] [--rate HZ]
+             [--physics-rate HZ]
              [--vehicle FILE] [--scenario FILE] [--seed N] [--ideal] [--duration S]
              [--lockstep-timeout S] [--spin-us US] [--log FILE] [--signing-key FILE]
              [--actuators wrench|quad_x] [--freerun-until-answer] [--time-origin-us US]
@@ -25,6 +26,7 @@ from collections.abc import Sequence
 
 from quadsil import wire
 from quadsil.tomlconfig import ConfigError
+from simplant import pacing
 
 # The program's default starts on the ground, so bare `simplant` + bare `autopilot` can arm and
 # take off; the Python API's default (`Plant.from_files(scenario=None)`) stays the paper's.
@@ -55,6 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
         "hover, 250 Hz, free-run until PX4's first answer, time from 1 s (each one overridable)",
     )
     p.add_argument("--realtime", action="store_true", help="step on the wall clock")
+    p.add_argument(
+        "--speed-factor",
+        default=None,
+        metavar="F",
+        help="lockstep: hold simulated time to F x real time, or 'max' (as fast as the peer "
+        f"answers: tests, benchmarks); default ${pacing.ENV} if set, else 1 (PX4 SITL's)",
+    )
     p.add_argument(
         "--rate", type=float, default=None, metavar="HZ", help="HIL exchange rate (500; --px4 250)"
     )
@@ -158,6 +167,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _fail(f"--{name.replace('_', '-')}: must be a finite number >= 0, got {v}")
     if args.rate <= 0.0 or args.lockstep_timeout <= 0.0:
         return _fail("--rate and --lockstep-timeout must be > 0")
+    try:
+        given = args.speed_factor is not None
+        speed = pacing.parse_speed_factor(args.speed_factor or pacing.default_speed_factor())
+    except ValueError as e:
+        return _fail(f"--speed-factor ({'given' if given else '$' + pacing.ENV}): {e}")
+    if args.realtime and given and speed != 1.0:
+        return _fail("--speed-factor paces lockstep; --realtime always runs at 1x")
 
     from simplant.hil import HilConfig, HilServer
     from simplant.plant import Plant
@@ -187,6 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         freerun_until_answer=args.freerun_until_answer,
         time_origin_us=args.time_origin_us,
         actuators=args.actuators,
+        speed_factor=math.inf if args.realtime else speed,
     )
     server = HilServer(plant, config)
     if args.signing_key is not None:
@@ -208,6 +225,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _on_signal)
 
     mode = "realtime" if args.realtime else f"lockstep (timeout {args.lockstep_timeout:g} s)"
+    if not args.realtime:
+        mode += f", speed factor {'max' if math.isinf(speed) else f'{speed:g}'}"
     if args.freerun_until_answer and not args.realtime:
         mode += ", free-run until the first answer"
     print(

@@ -83,7 +83,7 @@ def run_sil(
         plant_cmd = [
             sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{pp}",
             "--scenario", scenario, "--seed", str(seed), "--rate", f"{rate_hz:g}",
-            "--duration", f"{duration_s:g}", "--log", str(log),
+            "--duration", f"{duration_s:g}", "--log", str(log), "--speed-factor", "max",
         ]  # fmt: skip
         if physics_rate_hz:
             plant_cmd += ["--physics-rate", f"{physics_rate_hz:g}"]

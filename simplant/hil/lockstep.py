@@ -13,8 +13,9 @@ integrates [t_k, t_k+1) with it. Simulated time runs as fast as the two ends ans
   when unanswered (`freerun_steps`); from the first answer on, strict lockstep. Answers older
   than t_k (PX4 may lag a few steps right after its boot) are dropped as stale.
 
-Pacing (e.g. a `--speed-factor` that holds the simulation to N x real time) belongs in
-`pace_step`: it runs once per step taken, after the plant has advanced, with the step index.
+Pacing: `pace_step` runs once per step taken, after the plant has advanced, and holds
+simulated time to `speed_factor` x wall time (`--speed-factor`, PX4_SIM_SPEED_FACTOR;
+simplant.pacing); with inf ("max") it returns at once.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ if TYPE_CHECKING:
 
 
 def pace_step(srv: HilServer, k: int) -> None:
-    """Called after step k-1 -> k was taken (k = srv.k). Lockstep runs unpaced: nothing to do
-    here yet. The one place to hold simulated time back against the wall clock."""
+    """Called after step k-1 -> k was taken (k = srv.k): sleep until the wall clock has
+    caught up with k steps at the speed factor. The one place that holds simulated time
+    back against the wall clock."""
+    srv.pacer.pace(k * srv.dt_s)
 
 
 def run_lockstep(srv: HilServer) -> None:

@@ -26,6 +26,7 @@ from simplant.hil.parsing import MSG_ACTUATORS, DatagramParser
 from simplant.hil.realtime import run_realtime
 from simplant.hil.stats import HilCounters
 from simplant.hil.transports import Transport, open_transport
+from simplant.pacing import Pacer
 
 
 class PlantLike(Protocol):
@@ -57,6 +58,9 @@ class HilConfig:
     freerun_until_answer: bool = False
     time_origin_us: int = 0  # time_usec of step 0 (PX4 reads 0 as "unset": use > 0 for it)
     actuators: str | None = None  # "wrench" or "quad_x"; None: the vehicle file's
+    # Lockstep pacing (simplant.pacing): simulated time held to this x wall time; inf = as
+    # fast as the peer answers (the API's default; the CLI's is 1, PX4_SIM_SPEED_FACTOR's).
+    speed_factor: float = math.inf
 
     def validate(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
@@ -71,6 +75,8 @@ class HilConfig:
             )
         if not 0 <= self.time_origin_us < 2**62:
             raise ValueError(f"time origin must be >= 0 us, got {self.time_origin_us}")
+        if not (self.speed_factor > 0.0):  # NaN fails too; inf is "max"
+            raise ValueError(f"speed factor must be > 0 (inf: max), got {self.speed_factor}")
         if self.actuators not in (None, "wrench", "quad_x"):
             raise ValueError(f"actuators must be wrench or quad_x, got {self.actuators!r}")
 
@@ -129,6 +135,7 @@ class HilServer:
         self.encoder = Encoder()
         self.parser = DatagramParser()
         self.clock = clock
+        self.pacer = Pacer(self.config.speed_factor, clock=clock)
         self.home = _plant_home(plant)
         self.gravity_mps2 = _plant_gravity(plant)
         self.dt_s = 1.0 / self.config.rate_hz
@@ -229,6 +236,7 @@ class HilServer:
                 run_lockstep(self)
         finally:
             self.counters.stepping_wall_s = time.monotonic() - t0
+            self.counters.paced_sleep_s = self.pacer.slept_s
             if self._log is not None:
                 self._log.flush()
         return self.counters

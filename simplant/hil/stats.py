@@ -82,6 +82,7 @@ class HilCounters:
     round_trip: LatencyStats = field(default_factory=LatencyStats)  # HIL_SENSOR -> controls
     step_lag: LatencyStats = field(default_factory=LatencyStats)  # real time: send - deadline
     stepping_wall_s: float = 0.0  # wall time from the first step sent to the last one taken
+    paced_sleep_s: float = 0.0  # lockstep: wall time slept to hold the speed factor
 
     def summary(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -107,6 +108,7 @@ class HilCounters:
             )
         }
         d["stepping_wall_s"] = round(self.stepping_wall_s, 6)
+        d["paced_sleep_s"] = round(self.paced_sleep_s, 6)
         d["round_trip_us"] = self.round_trip.summary()
         if self.step_lag.count:
             d["step_lag_us"] = self.step_lag.summary()

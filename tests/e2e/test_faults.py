@@ -97,7 +97,8 @@ def run_lockstep(
         plant = supervise.spawn(
             [sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{plant_port}",
              "--scenario", "paper", "--rate", f"{RATE_HZ:g}", "--duration", f"{duration_s:g}",
-             "--lockstep-timeout", f"{lockstep_timeout_s:g}", "--log", str(log), *plant_args],
+             "--lockstep-timeout", f"{lockstep_timeout_s:g}", "--log", str(log), *plant_args,
+             "--speed-factor", "max"],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         proxy = FaultProxy(

@@ -46,6 +46,7 @@ class Stack:
         self.cfg = SitlConfig(
             sysid=SYSID,
             scenario="hover",
+            speed_factor="max",  # the suite runs lockstep unpaced
             seed=2,
             plant_port=free_udp_port(),
             gcs_port=free_udp_port(),

@@ -67,8 +67,9 @@ class Proc:
 
     def __init__(self, port: int, *args: str) -> None:
         env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        pace = [] if "--realtime" in args else ["--speed-factor", "max"]  # the suite: unpaced
         self.proc = supervise.spawn(
-            [sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{port}", *args],
+            [sys.executable, "-m", "simplant", "--link", f"udpin:127.0.0.1:{port}", *args, *pace],
             cwd=REPO,
             env=env,
             stdout=subprocess.PIPE,

@@ -40,10 +40,15 @@ class Proc:
         prefix: list[str] | None = None,
     ) -> None:
         """`python -m args...` (module=True) or `python args...` (a script path first), in
-        cwd (default the repository), with env added to ours, stdin a pipe if asked; prefix
+        cwd (default the repository), with env added to ours, stdin a pipe if asked; simplant
+        in lockstep gets `--speed-factor max` unless args pace it themselves; prefix
         runs it through a wrapper that execs it (`ip netns exec NS`), so signals still reach
         the program."""
         self.name = name
+        if module and args[:1] == ["simplant"] and not {"--speed-factor", "--realtime"} & set(args):
+            # the suite runs lockstep unpaced (PX4_SIM_SPEED_FACTOR's "as fast as possible");
+            # a test that wants real-time pacing says --speed-factor itself
+            args = [*args, "--speed-factor", "max"]
         # supervised (quadsil.supervise): its own process group, dies with the test run
         self.p = supervise.spawn(
             [*(prefix or []), sys.executable, *(["-m"] if module else []), *args],
