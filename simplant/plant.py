@@ -12,7 +12,7 @@ users (experiments, tests) run:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,11 @@ from simplant.sensors import SensorFrame, SensorModel
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 ZERO4: Inputs = (0.0, 0.0, 0.0, 0.0)
+# A touchdown stops the vehicle at once (inelastic contact), which has no derivative for the
+# accelerometer to sample. Its delta-v is reported as acceleration spread over this time (a
+# landing gear that gives ~2 cm at 0.7 m/s), so an estimator integrating the IMU sees the stop
+# (18 g in one 4 ms step would clip PX4's +-16 g IMU and throw EKF2 off instead).
+TOUCHDOWN_STOP_S = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +129,8 @@ class Plant:
         self._on_ground = self._ground_on and ini.position_m[2] <= self._ground_z + 1e-9
         if self._on_ground:
             self._s = self._pinned(self._s)
+        self._impact_mps2: Vec3 = ZERO3  # touchdown delta-v / TOUCHDOWN_STOP_S, ENU
+        self._impact_left_s = 0.0
         self._state = self._make_state(ZERO4, ZERO4)
         self.sensors.prime(self._state)
 
@@ -158,6 +165,7 @@ class Plant:
         f, p, dist, h = self._f, self.params, self._dist, self.physics_period_s
         s, k = self._s, self._k
         rk4 = model.rk4_step
+        was_flying, v0 = not self._on_ground, s[3:6]
         if not self._ground_on:
             for _ in range(n):
                 s = rk4(f, s, u_a, p, k * h, h, dist)
@@ -168,6 +176,18 @@ class Plant:
                 k += 1
         self._s, self._k = s, k
         self._state = self._make_state(u_c, u_a)
+        if was_flying and self._on_ground:  # touched down in this step
+            v1 = self._state.velocity_mps
+            self._impact_mps2 = tuple((v1[i] - v0[i]) / TOUCHDOWN_STOP_S for i in range(3))
+            self._impact_left_s = TOUCHDOWN_STOP_S
+        if self._impact_left_s > 0.0:  # exactly delta-v in all, whatever the step length
+            dt = n * h
+            w = min(dt, self._impact_left_s) / dt
+            self._impact_left_s -= w * dt
+            a, d = self._state.accel_mps2, self._impact_mps2
+            self._state = replace(
+                self._state, accel_mps2=(a[0] + w * d[0], a[1] + w * d[1], a[2] + w * d[2])
+            )
         return self._state
 
     def sample_sensors(self) -> SensorFrame:
