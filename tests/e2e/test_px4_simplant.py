@@ -173,9 +173,11 @@ def test_ekf2_attitude_and_position_agree_with_truth(flight):
     deg = math.degrees
     if at_rest:
         print(f"EKF2 position offset at rest before take-off: {rms(at_rest):.3f} m RMS")
-    print(f"EKF2 vs truth over the flight: position RMS {rms(pos_err):.3f} m, max "
-          f"{max(pos_err):.3f} m ({len(pos_err)} samples); attitude (worst axis) RMS "
-          f"{deg(rms(att_err)):.2f} deg, max {deg(max(att_err)):.2f} deg ({len(att_err)})")
+    print(
+        f"EKF2 vs truth over the flight: position RMS {rms(pos_err):.3f} m, max "
+        f"{max(pos_err):.3f} m ({len(pos_err)} samples); attitude (worst axis) RMS "
+        f"{deg(rms(att_err)):.2f} deg, max {deg(max(att_err)):.2f} deg ({len(att_err)})"
+    )
     # the estimate's local origin is one noisy GPS fix (0.1 m / 0.15 m sigma): a constant
     # offset of up to ~0.3 m stays (seed 1: 0.2-0.3 m); take-off and touchdown add a little
     assert rms(pos_err) < 0.35 and max(pos_err) < TOL_M
