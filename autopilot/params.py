@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from autopilot.telemetry import TelemetryConfig
 from quadsil.tomlconfig import from_dict, load, spec
@@ -42,9 +43,22 @@ class FlightParams:
     ground_alt_m: float = field(
         default=0.3, metadata=spec(min=0.0, max=5.0, unit="m", doc="below: counts as on ground")
     )
+    # PX4's RTL_RETURN_ALT (range 0..150 m); PX4's default 60 m would cross this SIL's 50 m
+    # geofence (GF_MAX_VER_DIST) and take a minute at its 1 m/s climb.
+    rtl_return_alt_m: float = field(
+        default=10.0,
+        metadata=spec(
+            min=0.0, max=150.0, unit="m", doc="RTL: climb to this above home before returning"
+        ),
+    )
     autostart_trajectory: str = field(
         default="",
         metadata=spec(doc="experiments: arm at boot and fly this trajectory in absolute frame"),
+    )
+    # its keyword parameters (a scenario's [reference] params), e.g. { end_m = [1, 0, 2] };
+    # checked by the trajectory library when the autostart builds it
+    autostart_params: dict[str, Any] = field(
+        default_factory=dict, metadata=spec(doc="experiments: the autostart trajectory's params")
     )
 
 
@@ -58,7 +72,7 @@ class EstimatorChoice:
 
 @dataclass(frozen=True)
 class ControllerChoice:
-    name: str = field(default="ft", metadata=spec(choices=("ft", "pid", "smc")))
+    name: str = field(default="ft", metadata=spec(choices=("ft", "pid", "smc", "ft_tuned")))
     params: str = field(default="", metadata=spec(doc="gains TOML file; empty = defaults"))
 
 
