@@ -80,7 +80,6 @@ class Target:
             self.link.drain(1.0)
         return self.link
 
-
     def _connect(self) -> VehicleLink | None:
         try:
             return VehicleLink(self.url, None, 15.0, fallback=False, quiet=True)
