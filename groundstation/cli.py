@@ -32,7 +32,8 @@ FRAME_HELP = "X north, Y east in metres from home; Z up, metres above home"
 
 app = typer.Typer(
     name="gs",
-    help="quadsil ground station: command a MAVLink vehicle (PX4 dialect), record, watch and "
+    help="quadsil ground station: command a MAVLink vehicle (PX4 or ArduPilot dialect, from its "
+    "HEARTBEAT), record, watch and "
     "plot its flights, and run the SIL stack. Positions: " + FRAME_HELP + ".",
     no_args_is_help=True,
     add_completion=False,
@@ -216,7 +217,9 @@ def takeoff(
         float | None,
         typer.Argument(help="altitude above home, m [default: the vehicle's MIS_TAKEOFF_ALT]"),
     ] = None,
-    wait: Annotated[bool, typer.Option(help="wait until the climb is over (AUTO.LOITER)")] = False,
+    wait: Annotated[
+        bool, typer.Option(help="wait until the climb is over (PX4 AUTO.LOITER, ArduPilot 95 %)")
+    ] = False,
 ) -> None:
     """Take off (armed vehicle) and hold at ALT metres above home."""
     from groundstation import commands
@@ -258,17 +261,29 @@ def hold(ctx: typer.Context) -> None:
 @app.command()
 def mode(
     ctx: typer.Context,
-    name: Annotated[str, typer.Argument(help="PX4 mode name or alias (hold, land, offboard...)")],
+    name: Annotated[
+        str,
+        typer.Argument(
+            help="the vehicle's mode name (PX4 AUTO.LOITER, ArduPilot GUIDED...) or "
+            "an alias (hold, land, rtl, mission, offboard)"
+        ),
+    ],
 ) -> None:
-    """Set the flight mode (MAV_CMD_DO_SET_MODE, PX4 encoding)."""
+    """Set the flight mode (MAV_CMD_DO_SET_MODE in the vehicle's dialect: PX4 or ArduPilot).
+    A mode the vehicle does not have: exit 2."""
     from groundstation import commands
-    from quadsil import px4modes
 
-    try:
-        px4 = px4modes.lookup(name)
-    except KeyError as e:
-        raise fail(UsageError(str(e.args[0]))) from None
-    with_link(ctx, lambda lk: (commands.set_mode(lk, px4.name), out.print(f"mode {px4.name}")))
+    def run(lk: VehicleLink) -> None:
+        commands.set_mode(lk, name)
+        out.print(f"mode {commands.current_mode(lk)}")
+
+    with_link(ctx, run)
+
+
+@app.command()
+def rtl(ctx: typer.Context) -> None:
+    """Return to launch (PX4 AUTO.RTL, ArduPilot RTL)."""
+    mode(ctx, "rtl")
 
 
 NEGATIVE_NUMBERS_OK = {"ignore_unknown_options": True}  # `gs goto -5 2 3`, `param set X -1`
@@ -341,6 +356,8 @@ def trajectory(
     the current state without a jump. 'waypoints FILE' uploads a mission of NAV_WAYPOINT items
     (lines 'north east up [yaw_deg]', m from home) and starts it: it is flown as one smooth
     trajectory. --wait shows a progress bar until the vehicle is back in AUTO.LOITER.
+    A vehicle without MAV_CMD_USER_1 (PX4, ArduPilot) gets the shape streamed from gs as
+    OFFBOARD / GUIDED setpoints: gs then runs until it is done, and prints its tracking.
     """
     from groundstation import commands, mission
 
@@ -370,25 +387,38 @@ def trajectory(
             done_mode = "AUTO.LOITER"
         else:
             commands.start_trajectory(lk, req)
-            done_mode = "AUTO.LOITER"
-        out.print(f"trajectory {name} started")
-        if wait:
-            _follow(lk, done_mode)
+            done_mode = None
+        if lk.streamer is not None:
+            out.print(
+                f"trajectory {name} streamed from gs (the vehicle has no onboard "
+                "trajectory command): gs must run until it is done"
+            )
+        else:
+            out.print(f"trajectory {name} started")
+        if wait or lk.streamer is not None:
+            _follow(lk, done_mode, bar=wait)
 
     with_link(ctx, run)
 
 
-def _follow(lk: VehicleLink, done_mode: str) -> None:
+def _follow(lk: VehicleLink, done_mode: str | None, bar: bool = True) -> None:
     from rich.progress import Progress
 
     from groundstation import commands
 
-    with Progress(console=err, transient=False) as prog:
+    with Progress(console=err, transient=False, disable=not bar) as prog:
         task = prog.add_task("flying", total=1.0)
         commands.wait_trajectory(
             lk, max(600.0, lk.timeout_s), lambda p: prog.update(task, completed=p), done_mode
         )
-    out.print("trajectory done")
+    tr = lk.last_tracking
+    if tr is not None:
+        out.print(
+            f"trajectory done (tracking error p50 {tr['p50_m']:.2f} m, p95 {tr['p95_m']:.2f} m, "
+            f"max {tr['max_m']:.2f} m over {tr['n']} samples)"
+        )
+    else:
+        out.print("trajectory done")
 
 
 @app.command()
@@ -520,7 +550,7 @@ def mission_start(
         lk.require(lk.command_long(commands.MAV_CMD_MISSION_START, [0, 0]), "mission start")
         out.print("mission started")
         if wait:
-            _follow(lk, "AUTO.LOITER")
+            _follow(lk, None)
 
     with_link(ctx, run)
 

@@ -343,7 +343,8 @@ def wait_takeoff_done(link: VehicleLink, timeout_s: float):
     """After an accepted takeoff: until the vehicle holds in the air. PX4: AUTO.LOITER with
     EXTENDED_SYS_STATE in air, or AUTO.LOITER after AUTO.TAKEOFF was seen (a short climb can
     be over between two 1 Hz heartbeats, so AUTO.TAKEOFF itself may never be seen).
-    ArduPilot (no takeoff mode to leave): the relative altitude reaches 95 % of the target."""
+    ArduPilot (no takeoff mode to leave), and PX4 when the altitude was given: the relative
+    altitude reaches 95 % of the target."""
     if dialects.of(link) is dialects.ARDUPILOT:
         return _wait_relative_alt(link, getattr(link, "takeoff_alt_m", None), timeout_s)
     seen = [False]
@@ -357,9 +358,14 @@ def wait_takeoff_done(link: VehicleLink, timeout_s: float):
             raise Rejected("vehicle disarmed during the takeoff")
         return mode == "AUTO.LOITER" and (seen[0] or in_air)
 
+    end = time.monotonic() + timeout_s
     hb = link.wait_for(done, "HEARTBEAT", timeout_s)
     if hb is None:
         raise GsError(f"takeoff not finished within {timeout_s:g} s")
+    if link.takeoff_alt_m is not None:
+        # PX4 ends AUTO.TAKEOFF within its acceptance radius (NAV_MC_ALT_RAD) of the target
+        # and finishes the climb in AUTO.LOITER: wait for the altitude too.
+        _wait_relative_alt(link, link.takeoff_alt_m, max(0.1, end - time.monotonic()))
     return hb
 
 

@@ -199,6 +199,7 @@ class VehicleLink:
         self.streamer = None  # a trajectory streamed from gs (groundstation.trajstream)
         self.takeoff_alt_m: float | None = None  # the last takeoff's target above home
         self.last_tracking: dict | None = None  # the last streamed trajectory's errors
+        self.other_sysids: set[int] = set()  # vehicles heard that are not target_system
         self.received = 0
         self.bad = 0
         self._next_hb = 0.0
@@ -227,6 +228,8 @@ class VehicleLink:
             return False
         src = msg.get_srcSystem()
         if self.target_system and src != self.target_system:
+            if msg.get_type() == "HEARTBEAT" and msg.type != MAV_TYPE_GCS:
+                self.other_sysids.add(src)
             return False
         if msg.get_type() == "HEARTBEAT":
             if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type == MAV_TYPE_GCS:
@@ -288,6 +291,13 @@ class VehicleLink:
         t = self.timeout_s if timeout_s is None else timeout_s
         m = self.recv("HEARTBEAT", t)
         if m is None:
+            if self.other_sysids:
+                heard = ", ".join(str(x) for x in sorted(self.other_sysids))
+                raise NoVehicle(
+                    f"no heartbeat from system {self.target_system} on {self.url} within "
+                    f"{t:g} s, but heard system(s) {heard} (--sysid; PX4 SITL instance i is "
+                    "i + 1)"
+                )
             raise NoVehicle(
                 f"no vehicle heartbeat on {self.url} within {t:g} s "
                 "(is the autopilot running? try `gs sitl`, or --link)"

@@ -45,10 +45,11 @@ ARDU_SPEEDUP = 5.0
 PX4_SPEED = 2.0
 
 
-def gs(url: str, *args: str, timeout_s: float = 180.0) -> subprocess.CompletedProcess:
+def run_gs(url: str, *args: str, timeout_s: float = 180.0, sysid: int = 1):
     env = dict(os.environ, MAVLINK20="1", COLUMNS="200")
     return subprocess.run(
-        [sys.executable, "-m", "groundstation", "--link", url, "--timeout", "20", *args],
+        [sys.executable, "-m", "groundstation", "--link", url, "--sysid", str(sysid),
+         "--timeout", "20", *args],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout_s,
     )  # fmt: skip
 
@@ -80,7 +81,11 @@ class Observer:
             self.last[msg.get_type()] = msg
             if pred(self):
                 return
-        raise AssertionError(f"observer: timed out waiting for {what}; last {self.last}")
+        hb = self.last.get("HEARTBEAT")
+        raise AssertionError(
+            f"observer: timed out waiting for {what}; position from home {self.neu_from_home()}, "
+            f"heartbeat {hb}"
+        )
 
     def neu_from_home(self) -> tuple[float, float, float] | None:
         lp, hp = self.last.get("LOCAL_POSITION_NED"), self.last.get("HOME_POSITION")
@@ -110,14 +115,18 @@ def armed(o: Observer) -> bool | None:
 class Peer:
     name: str
     url: str
+    sysid: int = 1
 
 
 @pytest.fixture(scope="module")
 def px4_sih(tmp_path_factory) -> Iterator[Peer]:
     i = peers.INSTANCES["px4_sih_gs"]
     work = tmp_path_factory.mktemp("px4_sih_gs")
-    with peers.px4("sihsim_quadx", i, work, speed_factor=PX4_SPEED):
-        yield Peer("PX4", f"udpin:127.0.0.1:{14540 + i}")
+    # PX4 disarms COM_DISARM_PRFLT (10 s of its time) after an arm with no take-off: at the
+    # speed factor, about what two gs processes take to start on a busy machine. -1 = never.
+    with peers.px4("sihsim_quadx", i, work, speed_factor=PX4_SPEED,
+                   params={"COM_DISARM_PRFLT": -1}):  # fmt: skip
+        yield Peer("PX4", f"udpin:127.0.0.1:{14540 + i}", sysid=i + 1)
 
 
 @pytest.fixture(scope="module")
@@ -130,6 +139,10 @@ def arducopter(tmp_path_factory) -> Iterator[Peer]:
 
 def _fly(peer: Peer) -> None:
     url = peer.url
+
+    def gs(*args: str):  # this peer's system id
+        return run_gs(*args, sysid=peer.sysid)
+
     st = json.loads(ok(gs(url, "status", "--json")))
     assert st["autopilot"] == peer.name
     assert st["armed"] is False
@@ -163,7 +176,14 @@ def _fly(peer: Peer) -> None:
     hold = "AUTO.LOITER" if peer.name == "PX4" else "GUIDED"
     st = json.loads(ok(gs(url, "status", "--json")))
     assert st["mode"] == hold and st["armed"], st
-    observe(url, at_goto, 30, "back at the figure-8's centre (its end point)")
+
+    # The figure-8 ends at its origin: where the vehicle was when it started, itself within
+    # GOTO_TOL_M of the goto point; the hold after it adds the same again at most.
+    def at_end(o: Observer) -> bool:
+        p = o.neu_from_home()
+        return p is not None and math.dist(p, GOTO_NEU) < 2 * GOTO_TOL_M
+
+    observe(url, at_end, 30, "back at the figure-8's origin (its end point)")
 
     ok(gs(url, "land", "--wait"))
     o = observe(url, lambda o: armed(o) is False, 30, "disarmed")
@@ -197,13 +217,13 @@ def test_a_vehicle_in_an_unknown_dialect_gets_exit_2_with_the_reason() -> None:
     try:
         url = f"udpin:127.0.0.1:{port}"
         t0 = time.monotonic()
-        r = gs(url, "arm", timeout_s=60)
+        r = run_gs(url, "arm", timeout_s=60)
         assert r.returncode == 2, (r.stdout, r.stderr)
         assert "MAV_AUTOPILOT_OPENPILOT" in r.stderr and "does not speak" in r.stderr
         assert time.monotonic() - t0 < 15  # no COMMAND_ACK timeout: refused before sending
-        r = gs(url, "mode", "hold", timeout_s=60)
+        r = run_gs(url, "mode", "hold", timeout_s=60)
         assert r.returncode == 2, (r.stdout, r.stderr)
-        st = json.loads(ok(gs(url, "status", "--json", timeout_s=60)))  # status still works
+        st = json.loads(ok(run_gs(url, "status", "--json", timeout_s=60)))  # status still works
         assert st["autopilot"] == "MAV_AUTOPILOT_OPENPILOT" and st["mode"] == "custom 0x00000000"
     finally:
         stop.set()
@@ -213,7 +233,7 @@ def test_a_vehicle_in_an_unknown_dialect_gets_exit_2_with_the_reason() -> None:
 def test_a_tcp_peer_that_is_not_there_is_an_error_at_once() -> None:
     port = free_tcp_port()  # free: nothing listens
     t0 = time.monotonic()
-    r = gs(f"tcp:127.0.0.1:{port}", "status", timeout_s=60)
+    r = run_gs(f"tcp:127.0.0.1:{port}", "status", timeout_s=60)
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert "nothing listens there" in r.stderr and "Traceback" not in r.stderr
     assert time.monotonic() - t0 < 15
