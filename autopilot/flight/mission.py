@@ -30,7 +30,15 @@ from quadsil.frames import GeoOrigin, Vec3
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
-SUPPORTED_COMMANDS = (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF)
+# DO_CHANGE_SPEED (param1 speed type: 0 air, 1 ground, 2 climb, 3 descent; param2 m/s, -1 or
+# NaN: no change), as MAVSDK's mission plugin sends after a waypoint with a speed. A
+# multicopter has no airspeed: 0 and 1 both set the horizontal cruise speed; climb and
+# descent speeds are accepted and not used (the flight limits bound them).
+MAV_CMD_DO_CHANGE_SPEED = 178
+SUPPORTED_COMMANDS = (
+    MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_DO_CHANGE_SPEED
+)  # fmt: skip
+MAV_FRAME_MISSION = 2  # DO_* items: no position
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_LOCAL_NED = 1
@@ -165,6 +173,28 @@ def _here(item: MissionItem) -> bool:
     return item.command != MAV_CMD_NAV_WAYPOINT and item.is_global and item.x == 0 == item.y
 
 
+def _check_speed(item: MissionItem) -> None:
+    s = item.seq
+    if item.frame not in (*SUPPORTED_FRAMES, MAV_FRAME_MISSION):
+        raise MissionError(MAV_MISSION_UNSUPPORTED_FRAME, f"item {s}: frame {item.frame}")
+    if math.isinf(item.param1) or math.isinf(item.param2):
+        raise MissionError(MAV_MISSION_INVALID_PARAM1, f"item {s}: speed {item.param2}")
+    if not math.isnan(item.param1) and int(item.param1) not in (0, 1, 2, 3):
+        raise MissionError(MAV_MISSION_INVALID_PARAM1, f"item {s}: speed type {item.param1:g}")
+    v = item.param2
+    if not (math.isnan(v) or v == -1 or v > 0):
+        raise MissionError(MAV_MISSION_INVALID_PARAM1 + 1, f"item {s}: speed {v:g} m/s")
+
+
+def requested_speed_mps(item: MissionItem) -> float | None:
+    """The horizontal speed a DO_CHANGE_SPEED item asks for, or None (no change)."""
+    kind = 1 if math.isnan(item.param1) else int(item.param1)
+    v = item.param2
+    if kind not in (0, 1) or math.isnan(v) or v <= 0:
+        return None
+    return float(v)
+
+
 def check_item(
     item: MissionItem, home: GeoOrigin | None, origin: GeoOrigin | None, limits: MissionLimits
 ) -> None:
@@ -172,6 +202,9 @@ def check_item(
     s = item.seq
     if item.command not in SUPPORTED_COMMANDS:
         raise MissionError(MAV_MISSION_UNSUPPORTED, f"item {s}: command {item.command} unsupported")
+    if item.command == MAV_CMD_DO_CHANGE_SPEED:
+        _check_speed(item)
+        return
     if item.frame not in SUPPORTED_FRAMES:
         raise MissionError(
             MAV_MISSION_UNSUPPORTED_FRAME, f"item {s}: frame {item.frame} unsupported"
@@ -222,6 +255,9 @@ class MissionPlan:
     point_seqs: tuple[int, ...]  # the item each point came from
     land_seq: int | None  # the NAV_LAND item (last), None: hover at the last point
     land_here: bool = False  # NAV_LAND at lat = lon = 0: land where the path ends
+    # DO_CHANGE_SPEED: the lowest horizontal speed asked for, flown for the whole path (one
+    # speed per mission: the path is one smooth trajectory); None: the cruise speed
+    speed_mps: float | None = None
 
 
 def plan_mission(
@@ -233,6 +269,7 @@ def plan_mission(
         raise MissionError(MAV_MISSION_INVALID, "empty mission")
     takeoff_alt = takeoff_seq = land_seq = None
     land_here = False
+    speed: float | None = None
     points: list[Vec3] = []
     seqs: list[int] = []
     for i, it in enumerate(items):
@@ -247,6 +284,10 @@ def plan_mission(
         elif it.command == MAV_CMD_NAV_WAYPOINT:
             points.append(item_position_enu(it, home, origin))
             seqs.append(i)
+        elif it.command == MAV_CMD_DO_CHANGE_SPEED:
+            v = requested_speed_mps(it)
+            if v is not None:
+                speed = v if speed is None else min(speed, v)
         elif it.command == MAV_CMD_NAV_LAND:
             land_seq = i
             if _here(it):
@@ -257,7 +298,9 @@ def plan_mission(
                 seqs.append(i)
         else:
             raise MissionError(MAV_MISSION_UNSUPPORTED, f"item {i}: command {it.command}")
-    return MissionPlan(takeoff_alt, takeoff_seq, tuple(points), tuple(seqs), land_seq, land_here)
+    return MissionPlan(
+        takeoff_alt, takeoff_seq, tuple(points), tuple(seqs), land_seq, land_here, speed
+    )
 
 
 @dataclass(frozen=True)
@@ -282,12 +325,17 @@ class MissionTrajectory:
         return out
 
 
-def mission_speed_mps(p: AutopilotParams, points: Sequence[Vec3]) -> tuple[float, float]:
+def mission_speed_mps(
+    p: AutopilotParams, points: Sequence[Vec3], requested_mps: float | None = None
+) -> tuple[float, float]:
     """(mean segment speed, min segment time) so that each rest-to-rest quintic segment's peak
     speed and acceleration stay within the flight limits (interior points are flown through,
-    which lowers the peaks of straight runs)."""
+    which lowers the peaks of straight runs); `requested_mps` (DO_CHANGE_SPEED) lowers the
+    peak further, never raises it past the limits."""
     f, m = p.flight, p.mission
     v_peak = min(m.cruise_speed_mps, f.max_speed_xy_mps)
+    if requested_mps is not None:
+        v_peak = min(v_peak, requested_mps)
     a_peak = f.max_accel_xy_mps2
     for a, b in itertools.pairwise(points):
         dz = b[2] - a[2]
@@ -322,6 +370,6 @@ def mission_trajectory(
     if len(pts) == 1:  # nothing to fly to (land here at once): a hover segment
         pts.append(pts[0])
         seqs.append(-1)
-    speed, min_seg = mission_speed_mps(params, pts)
+    speed, min_seg = mission_speed_mps(params, pts, plan.speed_mps)
     traj = Waypoints(tuple(pts), speed_mps=speed, min_segment_s=min_seg, yaw_rad=yaw_rad)
     return MissionTrajectory(traj, tuple(seqs), plan.land_seq)

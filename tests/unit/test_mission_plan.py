@@ -64,7 +64,7 @@ def test_origin_differs_from_home():
 @pytest.mark.parametrize(
     ("item", "result"),
     [
-        (ms.MissionItem(0, 6, 178), ms.MAV_MISSION_UNSUPPORTED),  # DO_CHANGE_SPEED
+        (ms.MissionItem(0, 6, 177), ms.MAV_MISSION_UNSUPPORTED),  # DO_JUMP
         (ms.MissionItem(0, 11, 16, z=3.0), ms.MAV_MISSION_UNSUPPORTED_FRAME),  # terrain
         (ms.MissionItem(0, 6, 16, x=91 * 10**7, z=3.0), ms.MAV_MISSION_INVALID_PARAM5_X),
         (ms.MissionItem(0, 6, 16, x=geo(0, 0)[0], y=181 * 10**7, z=3.0),
