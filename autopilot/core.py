@@ -118,6 +118,7 @@ class Autopilot:
     _next_plant_hb: float = 0.0
     _stop: bool = False
     _truth_seen: bool = False
+    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
     _next_housekeeping: float = 0.0
     sysid: int = 1
     home: streams.Home | None = None
@@ -272,7 +273,8 @@ class Autopilot:
         if self.lockstep:
             self._t_s = usec * 1e-6
         t_est0 = time.perf_counter()
-        self.estimator.on_imu(plant_codec.imu_from_hil_sensor(msg))
+        self._last_imu = plant_codec.imu_from_hil_sensor(msg)
+        self.estimator.on_imu(self._last_imu)
         est_us = (time.perf_counter() - t_est0) * 1e6
         t = usec * 1e-6
         tick = t + 1e-9 >= self._next_tick_s
@@ -440,6 +442,12 @@ class Autopilot:
             traj_progress=self.flight.trajectory_progress(),
             sensors_ok=self._last_sensor_wall is not None,
             capabilities=CAPABILITIES,
+            extra=streams.stream_inputs(
+                self._last_imu,
+                self._truth,  # called only when HIL_STATE_QUATERNION is due
+                self._u_applied,
+                self.flight.armed and self._motors_on,
+            ),
         )
 
     def on_gcs_message(self, ep: GcsEndpoint, msg) -> None:

@@ -3,7 +3,8 @@
 The set is what MAVSDK's Telemetry plugin subscribes to on PX4 (docs/mavlink.md, "Streams":
 each message's fields checked against PX4 SITL's, and the intended differences listed).
 Optional inputs travel in `Snapshot.extra`: "imu" (the latest ImuMeasurement), "truth"
-(the plant's ground-truth VehicleState), "actuators" (the HIL_ACTUATOR_CONTROLS controls
+(the plant's ground-truth VehicleState, or a function giving it: decoded only when due),
+"actuators" (the HIL_ACTUATOR_CONTROLS controls
 sent), "thrust_frac" (commanded thrust / its limit); a message whose input is missing is
 not sent.
 
@@ -335,6 +336,8 @@ def actuator_output_status(mav, s: Snapshot) -> None:
 def hil_state_quaternion(mav, s: Snapshot) -> None:
     """Ground truth (the plant's state, as PX4 SIH sends it), for MAVSDK's ground_truth."""
     t = s.extra.get("truth")
+    if callable(t):
+        t = t()
     if t is None or s.origin is None:
         return
     n, e, d = frames.enu_to_ned(t.position_m)
@@ -346,6 +349,21 @@ def hil_state_quaternion(mav, s: Snapshot) -> None:
         s.time_usec, q, wx, wy, wz, round(lat * 1e7), round(lon * 1e7), _i32(alt * 1000),
         _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), 0, 0, 0, 0, 0,
     )  # fmt: skip
+
+
+def stream_inputs(imu: Any, truth: Any, u_applied: Any, motors_on: bool) -> dict[str, Any]:
+    """Snapshot.extra from the loop's latest IMU, ground truth (a state or a function) and
+    applied inputs."""
+    from autopilot.mavlink import plant_codec
+    from quadsil import wire
+
+    controls = plant_codec.actuator_fields(u_applied, motors_on, False)[0]
+    return {
+        "imu": imu,
+        "truth": truth,
+        "actuators": tuple(controls[:4]),
+        "thrust_frac": max(0.0, float(u_applied[0]) / wire.THRUST_MAX_N) if motors_on else 0.0,
+    }
 
 
 def _i16(v: float) -> int:

@@ -268,3 +268,53 @@ def test_arm_takeoff_goto_land_disarm(target: Target) -> None:
     commands.land(lk)
     commands.wait_disarmed(lk, 90.0)  # landing detected, disarmed by the vehicle itself
     assert abs(_rel_alt(lk)) < 0.5
+
+
+MAVSDK_STREAMS = (
+    "SYSTEM_TIME", "ALTITUDE", "VFR_HUD", "ODOMETRY", "HIGHRES_IMU", "SCALED_PRESSURE",
+    "BATTERY_STATUS", "ESTIMATOR_STATUS", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION",
+)  # fmt: skip
+
+
+@pytest.mark.parametrize("target", [QUADSIL, PX4_SIH, PX4_SIMPLANT], indirect=True)
+def test_the_streams_mavsdk_subscribes_to(target: Target) -> None:
+    """What MAVSDK's Telemetry reads on PX4, field by field against the position messages
+    of the same vehicle (on the ground, disarmed). ArduPilot sends its own set."""
+    lk = target.open()
+    for msg_id in (375, 115):  # ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION: on request
+        assert lk.command_long(511, [msg_id, 200_000]).ok
+    seen: dict[str, object] = {}
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and not all(k in seen for k in MAVSDK_STREAMS):
+        m = lk.recv(None, 0.5)
+        if m is not None and m.get_type() in MAVSDK_STREAMS:
+            seen[m.get_type()] = m
+    assert set(MAVSDK_STREAMS) <= set(seen), set(MAVSDK_STREAMS) - set(seen)
+    gp, lp = lk.last["GLOBAL_POSITION_INT"], lk.last["LOCAL_POSITION_NED"]
+    amsl, rel = gp.alt / 1000.0, gp.relative_alt / 1000.0
+    s = seen
+    assert s["SYSTEM_TIME"].time_unix_usec > 1.6e15  # a real epoch (after 2020)
+    assert s["ALTITUDE"].altitude_amsl == pytest.approx(amsl, abs=0.5)
+    assert s["ALTITUDE"].altitude_relative == pytest.approx(rel, abs=0.5)
+    assert s["VFR_HUD"].alt == pytest.approx(amsl, abs=0.5)
+    assert s["VFR_HUD"].groundspeed < 0.5 and 0 <= s["VFR_HUD"].heading < 360
+    od = s["ODOMETRY"]
+    assert od.frame_id == 1 and od.child_frame_id == 1
+    assert (od.x, od.y, od.z) == pytest.approx((lp.x, lp.y, lp.z), abs=0.3)
+    imu = s["HIGHRES_IMU"]
+    assert imu.zacc == pytest.approx(-9.81, abs=0.6)  # at rest: specific force up (FRD -z)
+    p_hpa = s["SCALED_PRESSURE"].press_abs
+    isa_hpa = 1013.25 * (1.0 - 0.0065 * amsl / 288.15) ** 5.255876
+    assert p_hpa == pytest.approx(isa_hpa, abs=3.0)  # ~25 m of altitude
+    if target.name == QUADSIL:
+        assert imu.abs_pressure == pytest.approx(p_hpa, abs=0.5)  # hPa, as MAVLink says
+    else:
+        assert imu.abs_pressure == pytest.approx(100 * p_hpa, rel=0.01)  # PX4: Pa
+    b = s["BATTERY_STATUS"]
+    assert b.voltages[0] > 0 and 0 <= b.battery_remaining <= 100
+    assert s["ESTIMATOR_STATUS"].flags & 0b111111 == 0b111111  # attitude .. vertical abs
+    assert s["ACTUATOR_OUTPUT_STATUS"].active > 0
+    h = s["HIL_STATE_QUATERNION"]
+    assert (h.lat, h.lon) == pytest.approx((gp.lat, gp.lon), abs=20)  # ~2 m: truth vs EKF
+    for msg_id in (375, 115):
+        lk.command_long(511, [msg_id, 0])
