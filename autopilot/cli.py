@@ -69,6 +69,15 @@ def _parser() -> argparse.ArgumentParser:
         "sleeping (0: off); faster with a core per process, wasteful without",
     )
     p.add_argument("--timing-json", type=Path, help="write the run's timing + histograms here")
+    p.add_argument(
+        "--log-dir",
+        type=Path,
+        help="write a ULog of every armed flight here (<date>/<time>.ulg, as PX4), served "
+        "over MAVLink FTP and LOG_REQUEST_*; default: no flight logs",
+    )
+    p.add_argument(
+        "--log-rate", type=float, default=100.0, help="flight log samples per second (%(default)s)"
+    )
     return p
 
 
@@ -147,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ap.run(args.duration)
     finally:
+        if ap.flight_log is not None:
+            ap.flight_log.close(wait_s=2.0)
         ap.close()
         print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
         if args.signing_key is not None or args.plant_signing_key is not None:
@@ -311,6 +322,11 @@ def build(args: argparse.Namespace):
         sysid=args.sysid,
     )
     _wire_servers(ap, params, controller.params if hasattr(controller, "params") else None)
+    from autopilot import onboard
+
+    if args.log_dir is not None and not 1.0 <= args.log_rate <= 1000.0:
+        raise ValueError(f"--log-rate must be in [1, 1000] per second, got {args.log_rate}")
+    ap.flight_log = onboard.attach(ap, args.log_dir, args.log_rate)
     return ap, telemetry
 
 

@@ -123,6 +123,10 @@ class Autopilot:
     home: streams.Home | None = None
     mission: Any = None  # MissionServer (autopilot.mavlink.mission_server)
     param_server: Any = None  # ParamServer (autopilot.mavlink.params_server)
+    # More GCS services (FTP + component metadata, the log protocol): each has
+    # handle(ep, msg) -> bool, tick(now_wall), request(ep, msg_id, time_boot_ms) -> bool, close().
+    services: list[Any] = field(default_factory=list)
+    flight_log: Any = None  # FlightLog (autopilot.flightlog), with --log-dir
     _mission_run: Any = None  # the MissionTrajectory being flown
     _mission_t: float = 0.0
     last_gcs_heartbeat_wall: float | None = None
@@ -208,6 +212,8 @@ class Autopilot:
             self.param_server.tick(now_wall)
         if self.mission is not None:
             self.mission.tick(now_wall)
+        for sv in self.services:
+            sv.tick(now_wall)
         self._check_offboard(now_wall)
         self._check_gcs_link(now_wall)
         self._flush_events()
@@ -394,6 +400,8 @@ class Autopilot:
         return None if self.truth is None or not self._truth_seen else self.truth.state()
 
     def close(self) -> None:
+        for sv in self.services:
+            sv.close()
         if self.telemetry is not None:
             self.telemetry.close()
         for lk in (self.plant, *(g.link for g in self.gcs)):
@@ -458,6 +466,10 @@ class Autopilot:
             self.param_server.handle(msg, ep)
         elif kind.startswith("MISSION_") and self.mission is not None:
             self.mission.handle(msg, ep, time.monotonic())
+        else:
+            for sv in self.services:
+                if sv.handle(ep, msg):
+                    break
 
     def _on_setpoint(self, ep: GcsEndpoint, msg) -> None:
         if msg.target_system not in (0, self.sysid):
@@ -755,6 +767,8 @@ class Autopilot:
     def _cmd_request_message(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         if not math.isfinite(p[0]):
             return MAV_RESULT_DENIED, f"Request denied: message id {p[0]}"
+        if any(sv.request(ep, int(p[0]), self.time_boot_ms()) for sv in self.services):
+            return MAV_RESULT_ACCEPTED, ""
         if ep.request(int(p[0]), self.snapshot()):
             return MAV_RESULT_ACCEPTED, ""
         return MAV_RESULT_DENIED, f"Request denied: message {int(p[0])} not available"

@@ -6,6 +6,10 @@ Names are at most 16 characters. Values are shown as floats; integer-typed param
 (MAV_PARAM_TYPE_INT8..INT32) travel bytewise-encoded in the float field, as PX4 does: gs
 learns each parameter's type from its PARAM_VALUE (reading it first if need be) and encodes
 a PARAM_SET the same way.
+Meaning, unit and range come from the vehicle's component metadata (`metadata()`: the
+parameter metadata JSON, PX4's schema, that COMPONENT_METADATA points to, read over MAVLink
+FTP), as QGroundControl learns them; `set_` refuses a value outside the range it gives
+before sending anything.
 File format: QGroundControl's parameter file (`sysid compid NAME VALUE TYPE`, tab separated,
 `#` comments); `NAME = VALUE` and `NAME VALUE` lines are accepted on load too.
 """
@@ -18,6 +22,9 @@ import time
 from pathlib import Path
 
 from groundstation.link import GsError, NoVehicle, Rejected, UsageError, VehicleLink
+from quadsil import component_info
+
+COMP_METADATA_TYPE_PARAMETER = 1
 
 MAV_PARAM_TYPE_REAL32 = 9
 PARAM_TIMEOUT_S = 1.0
@@ -85,9 +92,85 @@ def get(link: VehicleLink, name: str) -> float:
     raise GsError(f"no PARAM_VALUE for {name} (unknown parameter, or no vehicle)")
 
 
-def set_(link: VehicleLink, name: str, value: float) -> float:
-    """PARAM_SET and wait for the echo; Rejected if the vehicle kept another value."""
+def _mftp_path(uri: str) -> str:
+    """'mftp://[;comp=N]etc/extras/x.json' -> 'etc/extras/x.json'; GsError for other schemes."""
+    if not uri.startswith("mftp://"):
+        raise GsError(f"metadata URI {uri!r}: only mftp:// (the vehicle's FTP) is fetched")
+    rest = uri[len("mftp://") :]
+    if rest.startswith(";comp="):
+        rest = rest.split("/", 1)[1] if "/" in rest else ""
+    return rest
+
+
+def _fetch_json(link: VehicleLink, uri: str):
+    from groundstation import ftp_client
+
+    raw = ftp_client.read_file(link, _mftp_path(uri))
+    if uri.endswith(".xz"):
+        import lzma
+
+        try:
+            raw = lzma.decompress(raw)
+        except lzma.LZMAError as e:
+            raise GsError(f"{uri}: not xz ({e})") from None
+    import json
+
+    try:
+        return json.loads(raw)
+    except ValueError as e:
+        raise GsError(f"{uri}: not JSON ({e})") from None
+
+
+def metadata(link: VehicleLink) -> dict[str, dict]:
+    """The vehicle's parameter metadata, name -> PX4 schema entry (shortDesc, units, min,
+    max, default, values...): COMPONENT_METADATA (or COMPONENT_INFORMATION) gives the general
+    metadata's URI, which lists the parameter metadata's. GsError when the vehicle has none."""
+    msg = link.request_message(component_info.COMPONENT_METADATA, "COMPONENT_METADATA")
+    uri = getattr(msg, "uri", "")
+    if not uri:
+        msg = link.request_message(component_info.COMPONENT_INFORMATION, "COMPONENT_INFORMATION")
+        uri = getattr(msg, "general_metadata_uri", "")
+    if not uri:
+        raise GsError("the vehicle serves no component metadata")
+    general = _fetch_json(link, uri)
+    types = general.get("metadataTypes", []) if isinstance(general, dict) else []
+    param_uri = next(
+        (t.get("uri", "") for t in types if t.get("type") == COMP_METADATA_TYPE_PARAMETER), ""
+    )
+    if not param_uri:
+        raise GsError("the vehicle's component metadata has no parameter metadata")
+    doc = _fetch_json(link, param_uri)
+    entries = doc.get("parameters", []) if isinstance(doc, dict) else []
+    return {e["name"]: e for e in entries if isinstance(e, dict) and "name" in e}
+
+
+def range_problem(entry: dict, value: float) -> str | None:
+    """Why `value` is outside what the metadata allows (min, max, listed values), or None."""
+    if not math.isfinite(value):
+        return f"{value} is not a number"
+    lo, hi = entry.get("min"), entry.get("max")
+    unit = f" {entry['units']}" if entry.get("units") else ""
+    if isinstance(lo, int | float) and value < lo:
+        return f"{value:g} is below the minimum {lo:g}{unit}"
+    if isinstance(hi, int | float) and value > hi:
+        return f"{value:g} is above the maximum {hi:g}{unit}"
+    values = [v.get("value") for v in entry.get("values", []) if isinstance(v, dict)]
+    if values and value not in values:
+        labels = ", ".join(f"{v['value']} {v.get('description', '')}".strip()
+                           for v in entry["values"])  # fmt: skip
+        return f"{value:g} is not one of: {labels}"
+    return None
+
+
+def set_(link: VehicleLink, name: str, value: float, meta: dict[str, dict] | None = None) -> float:
+    """PARAM_SET and wait for the echo; Rejected if the vehicle kept another value. With the
+    vehicle's metadata (`meta`), a value outside its range is refused before sending."""
     name = check_name(name)
+    entry = (meta or {}).get(name)
+    if entry is not None:
+        why = range_problem(entry, value)
+        if why:
+            raise UsageError(f"{name}: {why}; not sent")
     if name not in link.param_types:
         get(link, name)  # its type decides the encoding
     ptype = link.param_types[name]

@@ -194,7 +194,8 @@ class Setpoints:
 class Vehicle:
     """simplant (hover scenario) + autopilot in lockstep, with a Station on the GCS link."""
 
-    def __init__(self, tmp_path: Path, sections: dict | None = None, api_port: int | None = None):
+    def __init__(self, tmp_path: Path, sections: dict | None = None, api_port: int | None = None,
+                 ap_args: tuple[str, ...] = ()):  # fmt: skip
         self.plant_port, self.gcs_port = free_udp_port(), free_udp_port()
         self.plant = Proc(
             ["simplant", "--link", f"udpin:127.0.0.1:{self.plant_port}", "--scenario", "hover",
@@ -207,7 +208,7 @@ class Vehicle:
         self.ap = Proc(
             ["autopilot", "--plant", f"udpout:127.0.0.1:{self.plant_port}",
              "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", "--gcs-bind", "127.0.0.1:0",
-             *api, "--no-zenoh", "--params", write_params(tmp_path, sections)],
+             *api, "--no-zenoh", "--params", write_params(tmp_path, sections), *ap_args],
             "autopilot",
         )  # fmt: skip
         self.st = Station(self.gcs_port)
@@ -222,8 +223,9 @@ class Vehicle:
 
 
 @contextlib.contextmanager
-def vehicle(tmp_path: Path, sections: dict | None = None, api_port: int | None = None):
-    v = Vehicle(tmp_path, sections, api_port)
+def vehicle(tmp_path: Path, sections: dict | None = None, api_port: int | None = None,
+            ap_args: tuple[str, ...] = ()):  # fmt: skip
+    v = Vehicle(tmp_path, sections, api_port, ap_args)
     try:
         try:
             v.st.wait_heartbeat(30)
