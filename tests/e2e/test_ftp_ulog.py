@@ -2,13 +2,14 @@
 lockstep, driven by MAVSDK (written by others: its ftp, component_metadata and log_files
 plugins) and checked by pyulog and by our recording station on the GCS link.
 
-One vehicle per test (each ~30 s): MAVSDK's FTP and metadata paths and a flight whose ULog
-MAVSDK then downloads; fuzzed FTP payloads while hovering.
+One vehicle, one flight (the suite's time): MAVSDK's FTP and metadata paths on the ground,
+fuzzed FTP payloads while hovering, and after landing MAVSDK downloads the flight's ULog.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import random
 import socket
 import struct
@@ -20,7 +21,6 @@ import pytest
 from autopilot.mavlink import ftp
 from tests.conftest import free_udp_port
 from tests.e2e.test_protocol_support import (
-    ARM_DISARM,
     ARMED_FLAG,
     NAV_LAND,
     ON_GROUND,
@@ -55,10 +55,12 @@ def _async(start, timeout: float = 20.0):
     return last[-1]
 
 
-def test_mavsdk_ftp_metadata_and_ulog_download(tmp_path) -> None:
+def test_mavsdk_ftp_metadata_fuzz_and_ulog_download(tmp_path) -> None:
     api_port = free_udp_port()
     logs = tmp_path / "logs"
-    with vehicle(tmp_path, api_port=api_port, ap_args=("--log-dir", str(logs))) as v, \
+    args = ("--log-dir", str(logs), "--log-rate", "20")
+    low = {"flight": {"takeoff_alt_m": 1.0}}  # a short climb: the test is about the log
+    with vehicle(tmp_path, low, api_port=api_port, ap_args=args) as v, \
             mavsdk_system(api_port) as system:  # fmt: skip
         st: Station = v.st
         f = Ftp(system)
@@ -91,8 +93,8 @@ def test_mavsdk_ftp_metadata_and_ulog_download(tmp_path) -> None:
         assert any(p["name"] == "FT_K1_X" for p in json.loads(meta)["parameters"])
 
         # a short flight: one ULog, downloaded by MAVSDK's log_files, read by pyulog
-        home = takeoff(st, 1.5)
-        time.sleep(1.0)
+        home = takeoff(st, 1.0)
+        _fuzz_while_hovering(v, st, home, 1.0)
         c = st.cursor()
         assert st.command(NAV_LAND).result == 0
         st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == ON_GROUND, 40, c)
@@ -108,11 +110,11 @@ def test_mavsdk_ftp_metadata_and_ulog_download(tmp_path) -> None:
         u = pyulog.ULog(str(out))
         assert not u.file_corruption
         vs = u.get_dataset("vehicle_state").data
-        # the flight is in it: the estimate climbed to ~1.5 m above home (ENU z up)
-        ground = -home.z  # NED z -> up
-        assert vs["position_enu_m[2]"].max() == pytest.approx(ground + 1.5, abs=0.2)
+        # the flight is in it: the estimate climbed to ~1 m above home (ENU z up) and back
+        up = vs["position_enu_m[2]"] + home.z  # NED z of home -> height above home
+        assert up.max() == pytest.approx(1.0, abs=0.15) and abs(up[-1]) < 0.2
         ts = vs["timestamp"]
-        assert (ts[1:] > ts[:-1]).all() and (ts[-1] - ts[0]) / 1e6 > 5.0
+        assert (ts[1:] > ts[:-1]).all() and (ts[-1] - ts[0]) / 1e6 > 2.0
         assert {"actuator_inputs", "controller_internals", "reference"} <= {
             d.name for d in u.data_list
         }
@@ -137,57 +139,53 @@ def _fuzz_payload(rng: random.Random) -> bytes:
                        data=path).pack()  # fmt: skip
 
 
-def test_fuzzed_ftp_while_hovering(tmp_path) -> None:
-    with vehicle(tmp_path, ap_args=("--log-dir", str(tmp_path / "logs"))) as v:
-        st: Station = v.st
-        home = takeoff(st, 2.0)
-        fz = mavutil.mavlink_connection("udpout:127.0.0.1:1", source_system=77,
-                                        source_component=1)  # fmt: skip
-        # talk to the autopilot's GCS port directly (our station's link knows it)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", 0))
-        sock.settimeout(0.5)
-        dest = st.conn.last_address
-        rng = random.Random(7)
-        asked, answered_seqs = {}, set()
-        for k in range(300):
+def _fuzz_while_hovering(v, st: Station, home, alt_m: float) -> None:
+    """300 fuzzed FTP requests (random opcodes, sizes, offsets, sessions, targets, paths
+    with '..') from another client at 100/s: every one for us answered (ACK or NAK), the
+    autopilot alive, the vehicle still holding its point."""
+    fz = mavutil.mavlink_connection("udpout:127.0.0.1:1", source_system=77, source_component=1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.2)
+    dest = next(iter(st.conn.clients))  # the autopilot's GCS port (it streams to us)
+    rng = random.Random(7)
+    asked, replies, stop = [], [], threading.Event()
+    # receive while sending: the replies (and the streams this new client gets, and bursts
+    # of whole files) would overflow the socket buffer if read only at the end
+    rx = threading.Thread(target=_drain, args=(sock, fz, replies, stop), daemon=True)
+    rx.start()
+    try:
+        for _ in range(300):
             raw = _fuzz_payload(rng)
-            seq = struct.unpack_from("<H", raw)[0]
-            frame = fz.mav.file_transfer_protocol_encode(0, rng.choice([0, 1, 1, 1, 9]),
-                                                         rng.choice([0, 1, 1, 5]), raw)  # fmt: skip
+            ts, tc = rng.choice([0, 1, 1, 1, 9]), rng.choice([0, 1, 1, 5])
+            frame = fz.mav.file_transfer_protocol_encode(0, ts, tc, raw)
             sock.sendto(frame.pack(fz.mav), dest)
-            asked[k] = (
-                seq,
-                raw[3],
-                frame.target_system in (0, 1) and frame.target_component in (0, 1),
-            )
+            asked.append((struct.unpack_from("<H", raw)[0], raw[3], ts in (0, 1) and tc in (0, 1)))
             time.sleep(0.01)
-        replies = _drain(sock, fz)
-        for m in replies:
-            p = ftp.Payload.parse(bytes(m.payload))
-            assert p.opcode in (ftp.ACK, ftp.NAK)
-            answered_seqs.add((p.seq - 1) & 0xFFFF)
-        # every request for us is answered (a burst by its first packet, seq + 1 too)
-        for seq, op, ours in asked.values():
-            if ours:
-                assert seq in answered_seqs, (seq, op)
-        assert v.ap.alive(), v.output()
-        # still hovering where it was asked to
-        m = st.wait("LOCAL_POSITION_NED", lambda m: True, 5, st.cursor())
-        assert abs(m.z - (home.z - 2.0)) < 0.15 and abs(m.x - home.x) < 0.3
-        st.command(ARM_DISARM, 0, 21196)
+        time.sleep(1.0)  # the last answers
+    finally:
+        stop.set()
+        rx.join(5)
+        sock.close()
+    answered = set()
+    for m in replies:
+        p = ftp.Payload.parse(bytes(m.payload))
+        assert p.opcode in (ftp.ACK, ftp.NAK), p
+        answered.add((p.seq - 1) & 0xFFFF)
+    # every request for us is answered (a burst by its first packet: seq + 1 too)
+    missing = [(seq, op) for seq, op, ours in asked if ours and seq not in answered]
+    assert not missing, missing
+    assert v.ap.alive(), v.output()
+    m = st.wait("LOCAL_POSITION_NED", lambda m: True, 5, st.cursor())
+    assert abs(m.z - (home.z - alt_m)) < 0.15 and math.hypot(m.x - home.x, m.y - home.y) < 0.3
 
 
-def _drain(sock: socket.socket, conn) -> list:
-    out, end = [], time.monotonic() + 10
-    quiet_until = time.monotonic() + 2.0
-    while time.monotonic() < min(end, quiet_until):
+def _drain(sock: socket.socket, conn, out: list, stop: threading.Event) -> None:
+    while not stop.is_set():
         try:
             data, _ = sock.recvfrom(65535)
-        except TimeoutError:
+        except (TimeoutError, OSError):
             continue
         for m in conn.mav.parse_buffer(data) or []:
             if m.get_type() == "FILE_TRANSFER_PROTOCOL":
                 out.append(m)
-                quiet_until = time.monotonic() + 2.0
-    return out
