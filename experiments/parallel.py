@@ -66,14 +66,15 @@ def open_client(
             client.close()
         return
     n = workers or default_workers()
+    # worker processes talk TCP on loopback only (free ports); threads talk in-process
+    net = {"host": "127.0.0.1", "scheduler_port": 0} if processes else {}
     cluster = LocalCluster(
         n_workers=n,
         threads_per_worker=1,
         processes=processes,
-        host="127.0.0.1",
         dashboard_address=None,
-        scheduler_port=0,
         silence_logs=40,  # logging.ERROR: a killed worker is reported by run_tasks instead
+        **net,
     )
     try:
         with Client(cluster) as client:

@@ -65,6 +65,9 @@ class SweepConfig:
     seed: int = field(default=0, metadata=spec(min=0))
     duration_s: float = field(default=20.0, metadata=spec(min=5.0, max=600.0, unit="s"))
     rate_hz: float = field(default=1000.0, metadata=spec(min=50.0, max=10000.0, unit="Hz"))
+    physics_rate_hz: float = field(
+        default=1000.0, metadata=spec(min=50.0, max=100000.0, unit="Hz", doc="plant RK4 rate")
+    )
     controllers: tuple[str, ...] = ("ft", "ft_tuned", "pid", "smc")
     references: tuple[str, ...] = REFERENCES
     ranges: Ranges = field(default_factory=Ranges)
@@ -131,7 +134,7 @@ _REF_PARAMS: dict[str, dict[str, Any]] = {
 }
 
 
-def build(sample: dict[str, Any], duration_s: float):
+def build(sample: dict[str, Any], duration_s: float, physics_rate_hz: float = 1000.0):
     """(Scenario, VehicleParams, trajectory) of a drawn sample."""
     from autopilot.trajectory import make_trajectory
     from simplant.config import DisturbanceParams, InitialState, Scenario, VehicleParams
@@ -156,6 +159,7 @@ def build(sample: dict[str, Any], duration_s: float):
     sc = Scenario(
         name=f"sweep_{sample['index']}",
         duration_s=duration_s,
+        physics_rate_hz=physics_rate_hz,
         initial=InitialState(position_m=start),  # type: ignore[arg-type]
         disturbance=dist,
     )
@@ -178,7 +182,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     from experiments.tuning import fair_params
     from simplant.plant import Plant
 
-    sc, veh, traj = build(task["sample"], task["duration_s"])
+    sc, veh, traj = build(task["sample"], task["duration_s"], task["physics_rate_hz"])
     params = operator_limits(fair_params(load_params(task.get("params_path"))), veh)
     ctrl = make_controller(task["controller"], params=params)
     plant = Plant(veh, sc, seed=task["sample"]["index"], physics_rate_hz=None)
@@ -285,7 +289,13 @@ def run_sweep(
 
     samples = [draw(cfg, i) for i in range(cfg.n)]
     tasks = [
-        {"controller": c, "sample": s, "duration_s": cfg.duration_s, "rate_hz": cfg.rate_hz}
+        {
+            "controller": c,
+            "sample": s,
+            "duration_s": cfg.duration_s,
+            "rate_hz": cfg.rate_hz,
+            "physics_rate_hz": cfg.physics_rate_hz,
+        }
         for s in samples
         for c in cfg.controllers
     ]
@@ -303,6 +313,7 @@ def run_sweep(
         "n": cfg.n,
         "seed": cfg.seed,
         "rate_hz": cfg.rate_hz,
+        "physics_rate_hz": cfg.physics_rate_hz,
         "duration_s": cfg.duration_s,
         "ranges": dataclasses.asdict(cfg.ranges),
         "references": list(cfg.references),

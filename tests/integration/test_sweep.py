@@ -16,7 +16,6 @@ import pytest
 pytest.importorskip("distributed")
 
 import cloudpickle
-import dask
 
 from experiments import sweep
 from experiments.parallel import SchedulerUnreachable, open_client, run_tasks
@@ -26,8 +25,14 @@ from tests.conftest import free_tcp_port
 # the worker processes below must unpickle this module's functions: send them by value
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
+# 2 scenarios x 2 controllers of 6 s at 100 Hz: the machinery, not the physics
 TINY = dataclasses.replace(
-    sweep.SweepConfig(), n=2, duration_s=6.0, rate_hz=250.0, controllers=("ft", "pid")
+    sweep.SweepConfig(),
+    n=2,
+    duration_s=6.0,
+    rate_hz=100.0,
+    physics_rate_hz=100.0,
+    controllers=("ft", "pid"),
 )
 
 
@@ -96,13 +101,18 @@ def _always_die(task):
 
 
 def test_a_worker_dying_mid_sweep_is_retried_or_reported(tmp_path):
-    with (
-        dask.config.set({"distributed.scheduler.allowed-failures": 1}),
-        open_client(workers=1, processes=True) as client,
-    ):
+    with open_client(workers=1, processes=True) as client:
+        # dask's default allowed-failures (3): a run whose worker died once is run again
         tasks = [{"i": i, "marker": str(tmp_path / f"m{i}")} for i in range(2)]
         results, failures = run_tasks(client, _die_once, tasks)
-        assert results == [0, 10] and failures == []  # each run once killed, re-run
+        assert results == [0, 10] and failures == []
+        assert all(Path(t["marker"]).exists() for t in tasks)  # each one did kill its worker
+        # a run that kills every worker it meets is reported, the others still answer
+        client.run_on_scheduler(_no_second_chance)
         results, failures = run_tasks(client, _always_die, [{"i": 0}, {"i": 1}])
     assert results[0] == 0 and results[1] is None
     assert [f.index for f in failures] == [1] and "KilledWorker" in failures[0].reason
+
+
+def _no_second_chance(dask_scheduler=None):
+    dask_scheduler.allowed_failures = 0
