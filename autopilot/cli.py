@@ -136,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    # SIGUSR1: "the measurement window starts now" (docs/timing.md; `gs bench` sends it).
+    signal.signal(signal.SIGUSR1, lambda _s, _f: ap.timing and ap.timing.mark_window())
     _schedule(args.cpu, args.priority)  # after build(): zenoh's threads keep normal priority
     mode = "real time" if args.realtime else "lockstep"
     print(

@@ -239,10 +239,25 @@ class LoopTiming:
         self.iterations = 0
         self.worst_period_error_us = 0.0  # signed: the largest lateness seen
         self._last_start_s: float | None = None
+        self._window_pending = False
+
+    def mark_window(self) -> None:
+        """Start the measurement window at the next iteration: the run's figures and
+        counters begin again there (SIGUSR1 to the autopilot; `gs bench` sends it when its
+        window opens, so start-up and take-off do not count). Safe from a signal handler:
+        it only sets a flag that the loop thread acts on."""
+        self._window_pending = True
 
     def tick(self, start_s: float) -> float:
         """Mark the start of an iteration; returns the signed period error in us (0 on the
         first call, and after `restart()`)."""
+        if self._window_pending:
+            self._window_pending = False
+            for st in self.stats.values():
+                st.reset()
+            self.late_iterations = self.iterations = 0
+            self.worst_period_error_us = 0.0
+            self._last_start_s = None
         self.iterations += 1
         last = self._last_start_s
         self._last_start_s = start_s

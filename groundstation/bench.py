@@ -36,10 +36,11 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from groundstation import benchfloor
 from groundstation.demo import free_port
 from groundstation.link import GsError, UsageError
 
@@ -326,6 +327,10 @@ class BenchConfig:
     phases: tuple[str, ...] = ("hover", "trajectory")
     seed: int = 0
     spin_us: float = 0.0  # lockstep: both sides poll this long before sleeping (--spin-us)
+    floor: bool = True  # real time: run the reference probe (and cyclictest) in the window
+    # Called once in the middle of each real-time window with the pids {"simplant",
+    # "autopilot", "probe_sender", "probe_receiver"} (tests inject stalls with it).
+    window_hook: Callable[[dict[str, int]], None] | None = None
 
 
 @dataclass
@@ -339,6 +344,9 @@ class PhaseResult:
     cpu: dict[str, dict[str, float]] = field(default_factory=dict)
     sched: dict[str, dict] = field(default_factory=dict)
     load_after: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    probe: dict | None = None  # benchfloor receiver summary (with errors_us)
+    cyclictest: dict | None = None
+    steal: float | None = None  # share of all CPU time stolen by the hypervisor in the window
 
 
 def plant_args(port: int, scenario: str, rate_hz: float, seed: int) -> list[str]:
@@ -399,11 +407,15 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
         ap_cmd.append("--no-zenoh")
     plant = Child(plant_cmd, sched_preexec(cfg.plant_cpu, cfg.priority))
     ap: Child | None = None
+    floor: _Floor | None = None
+    probe = cyclic = steal = None
     try:
         plant.wait_line("simplant: link", 30.0)
         ap = Child(ap_cmd)
         t_ap = ap.wait_line("autopilot: sysid", 60.0)
         time.sleep(0.5)  # both in their loops: the CPU window starts here
+        if not cfg.lockstep:  # the autopilot's figures from here on (docs/timing.md)
+            ap.p.send_signal(signal.SIGUSR1)
         t0 = time.monotonic()
         c0 = {"simplant": proc_cpu_s(plant.p.pid), "autopilot": proc_cpu_s(ap.p.pid)}
         sched = {"simplant": policy_of(plant.p.pid), "autopilot": policy_of(ap.p.pid)}
@@ -411,7 +423,16 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
             plant_cpu, t_plant = plant.stop_and_reap(max(60.0, 20.0 * seconds), signal_first=False)
             ctx = {"simplant": (None, None), "autopilot": proc_ctx_switches(ap.p.pid)}
         else:
+            floor = _Floor(cfg, seconds, tmp / f"{name}_probe.json") if cfg.floor else None
+            if cfg.window_hook is not None:
+                time.sleep(max(0.0, t0 + 0.5 * seconds - time.monotonic()))
+                pids = {"simplant": plant.p.pid, "autopilot": ap.p.pid}
+                if floor is not None:
+                    pids.update(floor.pids())
+                cfg.window_hook(pids)
             time.sleep(max(0.0, t0 + seconds - time.monotonic()))
+            if floor is not None:
+                probe, cyclic, steal = floor.finish()
             ctx = {
                 p: proc_ctx_switches(c.p.pid) for p, c in (("simplant", plant), ("autopilot", ap))
             }
@@ -421,6 +442,8 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
         for c in (plant, ap):
             if c is not None:
                 c.kill()
+        if floor is not None:
+            floor.kill()
     pstats = _check_exit(plant, ap, timing_json)
     cpu = {}
     for proc, total, t_end in (("simplant", plant_cpu, t_plant), ("autopilot", ap_cpu, t_apx)):
@@ -443,7 +466,60 @@ def run_phase(name: str, cfg: BenchConfig, seconds: float, tmp: Path) -> PhaseRe
         cpu=cpu,
         sched=sched,
         load_after=os.getloadavg(),
+        probe=probe,
+        cyclictest=cyclic,
+        steal=steal,
     )
+
+
+class _Floor:
+    """The reference probe pair (and cyclictest, where installed) for one real-time window:
+    the sender on the plant's CPU, the receiver and cyclictest on the autopilot's, all with
+    the loops' policy and priority (groundstation.benchfloor)."""
+
+    def __init__(self, cfg: BenchConfig, seconds: float, out: Path) -> None:
+        self.out, self.rate_hz = out, cfg.rate_hz
+        port = free_port()
+        mod = "groundstation.benchfloor"
+        rate, secs = f"{cfg.rate_hz:g}", f"{seconds:g}"
+        self.cpu0 = benchfloor.read_cpu_times()
+        self.recv = Child([mod, "recv", str(port), rate, secs, str(out)],
+                          sched_preexec(cfg.autopilot_cpu, cfg.priority))
+        time.sleep(0.1)  # bound before the first send (a lost first datagram costs nothing)
+        self.send = Child([mod, "send", str(port), rate, secs],
+                          sched_preexec(cfg.plant_cpu, cfg.priority))
+        self.cyclic: subprocess.Popen | None = None
+        if benchfloor.cyclictest_path():
+            self.cyclic = subprocess.Popen(
+                benchfloor.cyclictest_args(cfg.rate_hz, seconds, cfg.autopilot_cpu, cfg.priority),
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                text=True)  # fmt: skip
+
+    def pids(self) -> dict[str, int]:
+        return {"probe_sender": self.send.p.pid, "probe_receiver": self.recv.p.pid}
+
+    def finish(self) -> tuple[dict | None, dict | None, float | None]:
+        """(probe summary, cyclictest summary, steal share) once the window is over."""
+        steal = benchfloor.steal_fraction(self.cpu0, benchfloor.read_cpu_times())
+        self.send.stop_and_reap(10.0, signal_first=False)
+        self.recv.stop_and_reap(10.0, signal_first=False)
+        probe = json.loads(self.out.read_text()) if self.out.exists() else None
+        cyclic = None
+        if self.cyclic is not None:
+            try:
+                text, _ = self.cyclic.communicate(timeout=10.0)
+                cyclic = benchfloor.parse_cyclictest(text)
+            except subprocess.TimeoutExpired:
+                self.cyclic.kill()
+                self.cyclic.communicate()
+        return probe, cyclic, steal
+
+    def kill(self) -> None:
+        for c in (self.send, self.recv):
+            c.kill()
+        if self.cyclic is not None and self.cyclic.poll() is None:
+            self.cyclic.kill()
+            self.cyclic.wait(5)
 
 
 # --------------------------------------------------------------------------------------------
@@ -514,6 +590,7 @@ def build_report(cfg: BenchConfig, phases: list[PhaseResult], load_before, comma
         )
     else:
         rep["targets"] = targets(rep)
+        rep.update(floor_report(cfg.rate_hz, phases, rep))
     rep["phases"] = {
         p.name: {
             **{f: _round(p.autopilot[f]) for f in FIGURES},
@@ -529,6 +606,66 @@ def build_report(cfg: BenchConfig, phases: list[PhaseResult], load_before, comma
         for p in phases
     }
     return rep
+
+
+def floor_report(rate_hz: float, phases: list[PhaseResult], rep: dict) -> dict:
+    """The machine's floor over the real-time windows (the probe pooled exactly, cyclictest's
+    worst window, steal) and a verdict per period-error figure: ours or the machine's."""
+    probes = [p.probe for p in phases if p.probe]
+    if not probes:
+        return {}
+    dt = 1.0 / rate_hz
+    errs = [e for pr in probes for e in pr.get("errors_us", [])]
+    probe = benchfloor.summarize(errs, dt)
+    ours = {**rep["period_error_us"], "misses": rep["late_iterations"]}
+    cyc = [p.cyclictest for p in phases if p.cyclictest]
+    steal = [p.steal for p in phases if p.steal is not None]
+    out: dict = {
+        "floor": {
+            "probe_period_error_us": probe,
+            "cyclictest_latency_us": (max(cyc, key=lambda c: c["max"]) if cyc else None),
+            "steal_fraction": round(max(steal), 5) if steal else None,
+            "phases": {
+                p.name: {k: v for k, v in (p.probe or {}).items() if k != "errors_us"}
+                for p in phases
+            },
+        },
+        "verdicts": benchfloor.verdicts(ours, probe),
+    }
+    return out
+
+
+def floor_lines(rep: dict) -> list[str]:
+    """The floor and the verdicts, for the text report."""
+    fl = rep.get("floor")
+    if not fl:
+        return []
+    pr = fl["probe_period_error_us"]
+    lines = [
+        "",
+        "the machine's floor, same window (groundstation.benchfloor; docs/timing.md):",
+        f"  probe period error p50 {pr['p50']:.1f}  p99 {pr['p99']:.1f}  max {pr['max']:.1f}"
+        f" us, misses {pr['misses']} of {pr['n']}",
+    ]
+    cy = fl.get("cyclictest_latency_us")
+    if cy:
+        lines.append(f"  cyclictest wake-up latency p50 {cy['p50']:.0f}  p99 {cy['p99']:.0f}"
+                     f"  max {cy['max']:.0f} us")  # fmt: skip
+    else:
+        lines.append("  cyclictest: not installed (apt-get install rt-tests)")
+    st = fl.get("steal_fraction")
+    lines.append(f"  steal: {100.0 * st:.2f} % of CPU time" if st is not None else "  steal: n/a")
+    for k, v in rep.get("verdicts", {}).items():
+        if k == "misses":
+            lines.append(
+                f"  verdict misses: ours {v['ours']}, probe {v['probe']} -> {v['verdict']}"
+            )
+        else:
+            lines.append(
+                f"  verdict period error {k}: ours {v['ours_us']:.1f} vs probe "
+                f"{v['probe_us']:.1f} (+{v['margin_us']:g}) -> {v['verdict']}"
+            )
+    return lines
 
 
 def targets(rep: dict) -> dict[str, bool]:
@@ -587,6 +724,7 @@ def text_report(rep: dict) -> str:
         )
     for k, ok in rep.get("targets", {}).items():
         lines.append(f"target {k}: {'met' if ok else 'MISSED'}")
+    lines += floor_lines(rep)
     return "\n".join(lines) + "\n"
 
 
