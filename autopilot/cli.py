@@ -229,7 +229,8 @@ def _report_timing(ap, path: Path | None) -> None:
     rep = ap.timing.report()
     rep["lockstep"] = ap.lockstep
     rep["counters"] = ap.counters.as_dict()
-    print("autopilot: timing " + json.dumps(_finite(rep)), flush=True)
+    line = {k: v for k, v in rep.items() if k != "late_events"}  # the file has them
+    print("autopilot: timing " + json.dumps(_finite(line)), flush=True)
     if path is not None:
         rep["histograms"] = {f: s.histogram() for f, s in ap.timing.stats.items()}
         try:

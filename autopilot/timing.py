@@ -214,6 +214,9 @@ class TimingStat:
         self.__init__(self.window)  # type: ignore[misc]
 
 
+LATE_EVENTS_MAX = 1000  # late iterations kept with their time (a bounded list: no growth)
+
+
 class LoopTiming:
     """The autopilot loop's four figures plus late-iteration accounting.
 
@@ -240,6 +243,11 @@ class LoopTiming:
         self.worst_period_error_us = 0.0  # signed: the largest lateness seen
         self._last_start_s: float | None = None
         self._window_pending = False
+        # Iterations more than half a period late, with their start on the loop's clock (the
+        # monotonic clock in real time: the same clock in every process), so a benchmark can
+        # tell a stall of ours from one the whole machine had (groundstation.benchfloor).
+        self.late_events: list[tuple[float, float]] = []
+        self._event_after_us = 0.5 * self.period_us
 
     def mark_window(self) -> None:
         """Start the measurement window at the next iteration: the run's figures and
@@ -258,6 +266,7 @@ class LoopTiming:
             self.late_iterations = self.iterations = 0
             self.worst_period_error_us = 0.0
             self._last_start_s = None
+            self.late_events.clear()
         self.iterations += 1
         last = self._last_start_s
         self._last_start_s = start_s
@@ -267,6 +276,8 @@ class LoopTiming:
         self._period.add(err_us if err_us >= 0.0 else -err_us)
         if err_us > self.late_after_us:
             self.late_iterations += 1
+        if err_us > self._event_after_us and len(self.late_events) < LATE_EVENTS_MAX:
+            self.late_events.append((start_s, err_us))
         if err_us > self.worst_period_error_us:
             self.worst_period_error_us = err_us
         return err_us
@@ -295,4 +306,5 @@ class LoopTiming:
         out["iterations"] = self.iterations
         out["rate_hz"] = self.rate_hz
         out["worst_period_error_us"] = self.worst_period_error_us
+        out["late_events"] = [[round(t, 6), round(e, 1)] for t, e in self.late_events]
         return out

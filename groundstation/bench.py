@@ -612,6 +612,9 @@ def floor_report(rate_hz: float, phases: list[PhaseResult], rep: dict) -> dict:
     errs = [e for pr in probes for e in pr.get("errors_us", [])]
     probe = benchfloor.summarize(errs, dt)
     ours = {**rep["period_error_us"], "misses": rep["late_iterations"]}
+    ours_events = [ev for p in phases for ev in p.autopilot.get("late_events", [])]
+    probe_events = [ev for pr in probes for ev in pr.get("late_events", [])]
+    events = benchfloor.attribute(ours_events, probe_events)
     cyc = [p.cyclictest for p in phases if p.cyclictest]
     steal = [p.steal for p in phases if p.steal is not None]
     out: dict = {
@@ -624,7 +627,8 @@ def floor_report(rate_hz: float, phases: list[PhaseResult], rep: dict) -> dict:
                 for p in phases
             },
         },
-        "verdicts": benchfloor.verdicts(ours, probe),
+        "verdicts": benchfloor.verdicts(ours, probe, events, dt),
+        "late_events": events,
     }
     return out
 
@@ -651,9 +655,9 @@ def floor_lines(rep: dict) -> list[str]:
     lines.append(f"  steal: {100.0 * st:.2f} % of CPU time" if st is not None else "  steal: n/a")
     for k, v in rep.get("verdicts", {}).items():
         if k == "misses":
-            lines.append(
-                f"  verdict misses: ours {v['ours']}, probe {v['probe']} -> {v['verdict']}"
-            )
+            also = f", the machine's {v['the_machines']}" if "the_machines" in v else ""
+            lines.append(f"  verdict misses: ours {v['ours']}{also} (probe {v['probe']})"
+                         f" -> {v['verdict']}")  # fmt: skip
         else:
             lines.append(
                 f"  verdict period error {k}: ours {v['ours_us']:.1f} vs probe "

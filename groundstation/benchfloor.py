@@ -144,9 +144,39 @@ def summarize(errors_us: Sequence[float], dt_s: float) -> dict:
 
 def period_summary(arrivals: Sequence[float], dt_s: float) -> dict:
     """The summary of the arrivals, with the errors themselves (`errors_us`, 0.1 us) so that
-    several windows can be pooled exactly."""
+    several windows can be pooled exactly, and the late events [[t_s, error_us], ...]: the
+    arrivals more than half a period late, on the monotonic clock (the autopilot's rule)."""
     errs = period_errors_us(arrivals, dt_s)
-    return {**summarize(errs, dt_s), "errors_us": [round(e, 1) for e in errs]}
+    late = [[round(t, 6), round(e, 1)] for t, e in zip(arrivals[1:], errs, strict=True)
+            if e > 0.5 * dt_s * 1e6]  # fmt: skip
+    return {**summarize(errs, dt_s), "errors_us": [round(e, 1) for e in errs],
+            "late_events": late}  # fmt: skip
+
+
+def _late_part(t_s: float, err_us: float) -> tuple[float, float]:
+    """The late part of a wait that ended at `t_s`: the last `err_us` of it."""
+    return t_s - err_us * 1e-6, t_s
+
+
+# A late iteration of ours is the machine's when the probe was late over at least this share
+# of the same time: a 2 ms hiccup of the probe does not explain 16 ms of ours.
+SHARED_FRACTION = 0.5
+
+
+def attribute(ours: Sequence[Sequence[float]], probe: Sequence[Sequence[float]]) -> list[dict]:
+    """Each late iteration of ours [t_s, error_us] with a verdict: "the machine's" when the
+    probe was late too over at least SHARED_FRACTION of our lateness (the same stall hit
+    both), else "ours". One clock in both: CLOCK_MONOTONIC (Python's perf_counter and
+    monotonic on Linux)."""
+    parts = sorted(_late_part(t, e) for t, e in probe)
+    out = []
+    for t, e in ours:
+        a, b = _late_part(t, e)
+        shared = sum(max(0.0, min(b, pb) - max(a, pa)) for pa, pb in parts if pa < b and pb > a)
+        machine = e > 0.0 and shared >= SHARED_FRACTION * e * 1e-6
+        out.append({"t_s": t, "error_us": e, "shared_us": round(shared * 1e6, 1),
+                    "verdict": "the machine's" if machine else "ours"})  # fmt: skip
+    return out
 
 
 @dataclass(frozen=True)
@@ -180,12 +210,16 @@ def steal_fraction(before: CpuTimes | None, after: CpuTimes | None) -> float | N
     return (after.steal - before.steal) / (after.total - before.total)
 
 
-def verdicts(ours: dict, probe: dict) -> dict[str, dict]:
-    """Per figure of the autopilot's period error, against the probe's: "ours" when ours is
-    beyond the probe by more than the margin, else "the machine's".
+def verdicts(ours: dict, probe: dict, events: Sequence[dict] | None = None,
+             dt_s: float | None = None) -> dict[str, dict]:
+    """Per figure of the autopilot's period error, against the probe's.
 
-    ``ours``/``probe``: {p50, p99, max, misses}. Misses: ours when we missed and the probe
-    did not; the machine's when the probe missed as often or more (the same stalls)."""
+    ``ours``/``probe``: {p50, p99, max, misses}. p50 and p99 are compared as statistics:
+    "ours" when ours is beyond the probe's by more than the margin, else "the machine's".
+    With ``events`` (ours, attributed in time by :func:`attribute`) the max and the misses are
+    judged event by event: the worst late iteration is the machine's when the probe waited at
+    the same time, and each miss (an iteration more than ``dt_s`` late) likewise. Without
+    events, the max is compared as a statistic and the misses by count."""
     out: dict[str, dict] = {}
     for key, margin in (("p50", P99_MARGIN_US), ("p99", P99_MARGIN_US), ("max", MAX_MARGIN_US)):
         a, b = float(ours.get(key, math.nan)), float(probe.get(key, math.nan))
@@ -193,6 +227,18 @@ def verdicts(ours: dict, probe: dict) -> dict[str, dict]:
             continue
         out[key] = {"ours_us": a, "probe_us": b, "margin_us": margin,
                     "verdict": "ours" if a > b + margin else "the machine's"}  # fmt: skip
+    if events is not None and dt_s is not None:
+        if events and "max" in out:
+            worst = max(events, key=lambda ev: ev["error_us"])
+            out["max"].update(verdict=worst["verdict"], judged="in time", t_s=worst["t_s"])
+        misses = [ev for ev in events if ev["error_us"] > dt_s * 1e6]
+        n_ours = sum(1 for ev in misses if ev["verdict"] == "ours")
+        n_machine = len(misses) - n_ours
+        v = "none" if not misses else ("ours" if n_machine == 0 else
+                                       "the machine's" if n_ours == 0 else "both")  # fmt: skip
+        out["misses"] = {"ours": n_ours, "the_machines": n_machine, "probe": probe.get("misses", 0),
+                         "verdict": v}  # fmt: skip
+        return out
     m_ours, m_probe = int(ours.get("misses", 0)), int(probe.get("misses", 0))
     if m_ours == 0:
         v = "none"

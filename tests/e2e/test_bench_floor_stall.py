@@ -24,7 +24,8 @@ pytestmark = pytest.mark.e2e
 STALL_S = 0.005
 
 
-def _stall(pids: list[int]) -> None:
+def _stall(pids: list[int], at: list[float]) -> None:
+    at.append(time.perf_counter())  # CLOCK_MONOTONIC, the clock of the late events
     for p in pids:
         os.kill(p, signal.SIGSTOP)
     end = time.perf_counter() + STALL_S
@@ -34,28 +35,34 @@ def _stall(pids: list[int]) -> None:
         os.kill(p, signal.SIGCONT)
 
 
-def _run(hook) -> dict:
+def _run(targets: tuple[str, ...]) -> tuple[dict, dict]:
+    """A 4 s hover window at 250 Hz with the stall in its middle; (report, the late
+    iteration of ours that the stall caused, with its verdict)."""
+    at: list[float] = []
     cfg = bench.BenchConfig(rate_hz=250.0, duration_s=4.0, phases=("hover",),
-                            window_hook=hook, **bench.recommended_sched())  # fmt: skip
+                            window_hook=lambda pids: _stall([pids[t] for t in targets], at),
+                            **bench.recommended_sched())  # fmt: skip
     with tempfile.TemporaryDirectory() as d:
         phase = bench.run_phase("hover", cfg, 4.0, Path(d))
-    return bench.build_report(cfg, [phase], os.getloadavg(), "test")
+    rep = bench.build_report(cfg, [phase], os.getloadavg(), "test")
+    # The stalled process reads the datagram that waited for it just after SIGCONT.
+    near = [ev for ev in rep["late_events"]
+            if at[0] <= ev["t_s"] <= at[0] + STALL_S + 0.2 and ev["error_us"] >= 0.8e6 * STALL_S]
+    assert near, f"no late iteration of >= 4 ms after the stall: {rep['late_events'][:20]}"
+    return rep, max(near, key=lambda ev: ev["error_us"])
 
 
 def test_a_stall_of_the_autopilot_alone_is_ours() -> None:
-    rep = _run(lambda pids: _stall([pids["autopilot"]]))
-    ours = rep["period_error_us"]["max"]
-    probe = rep["floor"]["probe_period_error_us"]["max"]
-    assert ours >= 0.8 * STALL_S * 1e6, f"the stall was not seen: max {ours} us"
-    assert rep["verdicts"]["max"]["verdict"] == "ours", rep["verdicts"]
-    assert probe < ours, (probe, ours)
+    rep, ev = _run(("autopilot",))
+    assert ev["verdict"] == "ours", ev
+    assert rep["verdicts"]["misses"]["ours"] >= 1
     assert rep["floor"]["probe_period_error_us"]["n"] > 0.8 * 250 * 4.0 - 1
 
 
 def test_the_same_stall_seen_by_the_probe_is_the_machines() -> None:
-    rep = _run(lambda pids: _stall([pids["autopilot"], pids["probe_receiver"]]))
+    rep, ev = _run(("autopilot", "probe_receiver"))
+    assert ev["verdict"] == "the machine's", ev
     probe = rep["floor"]["probe_period_error_us"]["max"]
     assert probe >= 0.8 * STALL_S * 1e6, f"the probe did not see the stall: {probe} us"
-    assert rep["verdicts"]["max"]["verdict"] == "the machine's", rep["verdicts"]
     text = bench.text_report(rep)
     assert "verdict period error max" in text and "the machine's floor" in text

@@ -112,3 +112,15 @@ def test_probe_pair_over_loopback_counts_every_datagram() -> None:
     assert sent == 100
     assert out["n"] == 99  # intervals between 100 arrivals
     assert out["max"] < 500_000.0  # below the window: a regression to "nothing arrives" fails
+
+
+def test_attribute_in_time_by_shared_lateness() -> None:
+    probe = [[10.0, 5000.0], [20.0, 2000.0]]  # the probe was 5 ms late ending at t = 10 s
+    ev = bf.attribute([[10.0005, 5200.0], [20.005, 16000.0], [30.0, 6000.0]], probe)
+    assert [e["verdict"] for e in ev] == ["the machine's", "ours", "ours"]
+    assert ev[0]["shared_us"] == pytest.approx(4700.0, abs=1.0)  # [5.3, 10.0005] vs [5, 10] ms
+    assert ev[1]["shared_us"] == pytest.approx(2000.0, abs=1.0)  # 2 of 16 ms: not enough
+    v = bf.verdicts({"p50": 1.0, "p99": 2.0, "max": 16000.0, "misses": 3},
+                    {"p50": 1.0, "p99": 2.0, "max": 5000.0, "misses": 2}, ev, 0.004)
+    assert v["max"]["verdict"] == "ours" and v["max"]["judged"] == "in time"
+    assert v["misses"] == {"ours": 2, "the_machines": 1, "probe": 2, "verdict": "both"}

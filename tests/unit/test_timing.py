@@ -186,10 +186,11 @@ def test_add_is_constant_time_and_cheap():
         stat = TimingStat(window=window)
         rng = random.Random(3)
         values = [rng.expovariate(1 / 100.0) for _ in range(n)]
-        t0 = time.perf_counter()
+        # CPU time of this thread: a busy machine delays the test, not the work it measures
+        t0 = time.thread_time()
         for v in values:
             stat.add(v)
-        return (time.perf_counter() - t0) / n * 1e6
+        return (time.thread_time() - t0) / n * 1e6
 
     small, large = min(cost_us(10) for _ in range(3)), min(cost_us(100000) for _ in range(3))
     assert small < 10.0 and large < 10.0  # ~0.7 us measured; 10 us = broken, not noise
