@@ -147,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    # SIGUSR1: "the measurement window starts now" (docs/timing.md; `gs bench` sends it).
+    signal.signal(signal.SIGUSR1, lambda _s, _f: ap.timing and ap.timing.mark_window())
     _schedule(args.cpu, args.priority)  # after build(): zenoh's threads keep normal priority
     mode = "real time" if args.realtime else "lockstep"
     print(
@@ -238,7 +240,8 @@ def _report_timing(ap, path: Path | None) -> None:
     rep = ap.timing.report()
     rep["lockstep"] = ap.lockstep
     rep["counters"] = ap.counters.as_dict()
-    print("autopilot: timing " + json.dumps(_finite(rep)), flush=True)
+    line = {k: v for k, v in rep.items() if k != "late_events"}  # the file has them
+    print("autopilot: timing " + json.dumps(_finite(line)), flush=True)
     if path is not None:
         rep["histograms"] = {f: s.histogram() for f, s in ap.timing.stats.items()}
         try:
