@@ -632,6 +632,7 @@ class Autopilot:
             self.counters.rejected_commands += 1
             if why:
                 ep.statustext(4, why)
+                print(f"autopilot: {why}", flush=True)  # PX4's console says it too
         self._flush_events()
 
     @property
@@ -658,7 +659,9 @@ class Autopilot:
     def _cmd_arm(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         force = math.isfinite(p[1]) and int(p[1]) == ARM_FORCE_MAGIC
         if p[0] == 1.0:
-            ok, why = self.flight.arm(self._health is not None and self._health.valid, force)
+            h = self._health
+            why_not = h.reason if h is not None else "no sensor data yet"
+            ok, why = self.flight.arm(h is not None and h.valid, force, estimate_reason=why_not)
             if ok:
                 self._set_home()
             return self._result((ok, why))

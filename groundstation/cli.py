@@ -676,6 +676,9 @@ def plot(
 def sitl(
     ctx: typer.Context,
     realtime: Annotated[bool, typer.Option(help="real time instead of lockstep")] = False,
+    speed_factor: Annotated[
+        str, typer.Option(help="lockstep at F x real time, or max (PX4_SIM_SPEED_FACTOR)")
+    ] = "1",
     scenario: Annotated[str, typer.Option(help="simplant scenario name or TOML")] = "hover",
     vehicle: Annotated[str | None, typer.Option(help="simplant vehicle name or TOML")] = None,
     params: Annotated[str | None, typer.Option(help="autopilot parameter TOML")] = None,
@@ -710,12 +713,12 @@ def sitl(
     Lockstep by default (--realtime for wall-clock time). Waits until the vehicle is ready
     (heartbeat, healthy estimator), prints the endpoints; Ctrl-C stops both cleanly.
     """
-    from groundstation.demo import run_sitl
-    from groundstation.sitl import SitlConfig
+    from groundstation.sitl import SitlConfig, run_sitl
 
     o = _opts(ctx)
     cfg = SitlConfig(
         lockstep=not realtime,
+        speed_factor=speed_factor,
         scenario=scenario,
         vehicle=vehicle,
         params=params,
@@ -748,6 +751,9 @@ def demo(
     ] = "circle",
     takeoff_alt: Annotated[float, typer.Option(help="take-off altitude, m")] = 8.0,
     realtime: Annotated[bool, typer.Option(help="real time instead of lockstep")] = False,
+    speed_factor: Annotated[
+        str, typer.Option(help="lockstep at F x real time, or max (as fast as it goes)")
+    ] = "max",
     scenario: Annotated[
         str,
         typer.Option(
@@ -769,6 +775,7 @@ def demo(
         second=second,
         takeoff_alt_m=takeoff_alt,
         realtime=realtime,
+        speed_factor=speed_factor,
         scenario=scenario,
     )
     try:

@@ -20,11 +20,7 @@ from groundstation import commands
 from groundstation.link import GsError, VehicleLink
 from groundstation.ready import wait_ready
 from groundstation.record import Recorder, TelemetrySubscriber
-from groundstation.sitl import (
-    Sitl,
-    SitlConfig,
-    run_sitl,  # noqa: F401 (gs cli's import, until the gs cli cut)
-)
+from groundstation.sitl import Sitl, SitlConfig
 from quadsil import supervise
 from quadsil.supervise import free_port
 

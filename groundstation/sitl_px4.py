@@ -14,7 +14,6 @@ own session, SIGINT/SIGTERM then SIGKILL after a bounded wait).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
@@ -24,6 +23,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from quadsil import supervise
 
 REPO_DIR = Path(__file__).resolve().parent.parent
 PARAMS_FILE = REPO_DIR / "px4" / "quad_x.params"
@@ -156,33 +157,17 @@ class _Proc:
         self.name = name
         self.log_path = log_path
         self._log = open(log_path, "w")  # noqa: SIM115 (closed in stop())
-        self.p = subprocess.Popen(
-            argv,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            cwd=cwd,
-            start_new_session=True,
-        )
+        # supervised: own process group, dies with gs (quadsil.supervise)
+        self.p = supervise.spawn(argv, stdout=self._log, stderr=subprocess.STDOUT, env=env, cwd=cwd)
 
     def alive(self) -> bool:
         return self.p.poll() is None
 
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGINT the child's process group, SIGKILL after timeout_s."""
-        if self.p.poll() is None:
-            try:
-                os.killpg(self.p.pid, signal.SIGINT)
-                self.p.wait(timeout_s)
-            except ProcessLookupError:
-                pass
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(self.p.pid, signal.SIGKILL)
-                self.p.wait(5)
+        code = supervise.stop(self.p, timeout_s, signal.SIGINT)
         self._log.close()
-        return self.p.returncode
+        return code
 
     def tail(self, n: int = 15) -> str:
         try:

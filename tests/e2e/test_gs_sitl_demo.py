@@ -37,7 +37,8 @@ def test_sitl_starts_both_and_stops_both_on_ctrl_c(tmp_path) -> None:
     plant, gcs, vgcs, z = free_udp_port(), free_udp_port(), free_udp_port(), free_tcp_port()
     logs = tmp_path / "logs"
     p = subprocess.Popen(
-        _gs("--timeout", "60", "sitl", "--plant-port", str(plant), "--gcs-port", str(gcs),
+        _gs("--timeout", "60", "sitl", "--speed-factor", "max", "--plant-port", str(plant),
+            "--gcs-port", str(gcs),
             "--vehicle-gcs-port", str(vgcs), "--zenoh-port", str(z), "--api-port", "0",
             "--log-dir", str(logs)),
         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -94,7 +94,8 @@ def test_gs_sitl_three_vehicles_fly_a_formation(tmp_path) -> None:
     params = tmp_path / "ap.toml"
     params.write_text('[estimator]\nname = "truth"\n')
     logs = tmp_path / "logs"
-    sitl = Proc(["groundstation", "--timeout", "120", "sitl", "--vehicles", str(N),
+    sitl = Proc(["groundstation", "--timeout", "120", "sitl", "--speed-factor", "max",
+                 "--vehicles", str(N),
                  "--plant-port", str(plant), "--gcs-port", str(gcs),
                  "--vehicle-gcs-port", str(vgcs), "--zenoh-port", str(zen), "--api-port", "0",
                  "--params", str(params), "--log-dir", str(logs)], "gs sitl", env=ENV)  # fmt: skip
