@@ -9,21 +9,24 @@ PX4 is found at $QUADSIL_PEERS or ../shared/peers beside the repository (`find_p
 MAVLink ports for instance I: GCS link 18570+I sending to 14550, API link 14580+I sending to
 14540+I, sysid I+1 (PX4's layout; docs/px4.md). gs never imports simplant: the parameter file
 is read here as plain NAME=value text. Stopping stops PX4 first, then the plant (each in its
-own session, SIGINT/SIGTERM then SIGKILL after a bounded wait).
+own process group and dying with gs (quadsil.supervise); a taken port or a log folder held by a
+running stack is refused before anything starts.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from groundstation.link import GsError
+from groundstation.sitl import Child, SitlBusy
+from quadsil import supervise
 
 REPO_DIR = Path(__file__).resolve().parent.parent
 PARAMS_FILE = REPO_DIR / "px4" / "quad_x.params"
@@ -31,7 +34,7 @@ PX4_MODEL = "none_iris"
 READY_PATTERN = re.compile(r"Ready for takeoff", re.I)
 
 
-class Px4Missing(RuntimeError):
+class Px4Missing(GsError):
     """No PX4 SITL where it is looked for (the message names every place)."""
 
 
@@ -149,46 +152,16 @@ class Px4SitlConfig:
         return env
 
 
-class _Proc:
-    """One child in its own session, output to a log file."""
+class Px4Child(Child):
+    """A non-Python child (PX4) with its own environment and folder; the rest is `Child`'s
+    (supervised: own process group, dies with gs, bounded stop)."""
 
     def __init__(self, name: str, argv: list[str], log_path: Path, env: dict, cwd: Path) -> None:
         self.name = name
         self.log_path = log_path
         self._log = open(log_path, "w")  # noqa: SIM115 (closed in stop())
-        self.p = subprocess.Popen(
-            argv,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            cwd=cwd,
-            start_new_session=True,
-        )
-
-    def alive(self) -> bool:
-        return self.p.poll() is None
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGINT the child's process group, SIGKILL after timeout_s."""
-        if self.p.poll() is None:
-            try:
-                os.killpg(self.p.pid, signal.SIGINT)
-                self.p.wait(timeout_s)
-            except ProcessLookupError:
-                pass
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(self.p.pid, signal.SIGKILL)
-                self.p.wait(5)
-        self._log.close()
-        return self.p.returncode
-
-    def tail(self, n: int = 15) -> str:
-        try:
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
-        except OSError:
-            return ""
+        self.p = supervise.spawn(argv, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                 cwd=cwd)  # fmt: skip
 
 
 class Px4Sitl:
@@ -196,24 +169,41 @@ class Px4Sitl:
 
     def __init__(self, cfg: Px4SitlConfig) -> None:
         self.cfg = cfg
-        self.children: list[_Proc] = []
+        self.children: list[Child] = []
+        self._lock = supervise.RunLock(cfg.log_dir)
+
+    def ports(self) -> list[supervise.Port]:
+        """What the children bind: simplant's TCP server, PX4's GCS and API links."""
+        i = self.cfg.instance
+        return [
+            supervise.Port("tcp", self.cfg.plant_port, "simplant HIL (PX4's simulator link)"),
+            supervise.Port("udp", 18570 + i, "PX4 GCS link"),
+            supervise.Port("udp", 14580 + i, "PX4 API link"),
+        ]
 
     def start(self) -> Px4Sitl:
+        """Px4Missing if there is no PX4, SitlBusy if a port or the log folder is taken (both
+        before anything starts); then simplant, and PX4 once the plant listens."""
         cfg = self.cfg
-        peers = cfg.peers or find_peers()  # before anything starts: a clear error if absent
-        cfg.log_dir.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        peers = cfg.peers or find_peers()
+        why = self._lock.acquire()
+        if why is None:
+            why = supervise.refuse_busy(self.ports())
+            if why is not None:
+                self._lock.release()
+        if why is not None:
+            raise SitlBusy(why)
         try:
-            plant_argv = [cfg.python, *cfg.simplant_args()]
             self.children.append(
-                _Proc("simplant", plant_argv, cfg.log_dir / "simplant.log", env, Path.cwd())
+                Child("simplant", cfg.simplant_args(), cfg.python, cfg.log_dir / "simplant.log")
             )
             self._wait_plant_listening(10.0)
             work = cfg.log_dir / "px4"
             work.mkdir(exist_ok=True)
             exe = px4_executable(peers, work)
             argv = [str(exe), "-d", "-i", str(cfg.instance), str(peers / "px4" / "etc")]
-            self.children.append(_Proc("px4", argv, cfg.log_dir / "px4.log", cfg.px4_env(), work))
+            log = cfg.log_dir / "px4.log"
+            self.children.append(Px4Child("px4", argv, log, cfg.px4_env(), work))
         except BaseException:
             self.stop()
             raise
@@ -230,7 +220,7 @@ class Px4Sitl:
             time.sleep(0.05)
         raise RuntimeError(f"simplant did not start within {timeout_s:g} s:\n{plant.tail()}")
 
-    def dead(self) -> _Proc | None:
+    def dead(self) -> Child | None:
         return next((c for c in self.children if not c.alive()), None)
 
     def ready(self) -> bool:
@@ -259,6 +249,7 @@ class Px4Sitl:
         for c in reversed(self.children):  # PX4 first, then the plant
             codes[c.name] = c.stop()
         self.children = []
+        self._lock.release()
         return codes
 
     def __enter__(self) -> Px4Sitl:
@@ -284,39 +275,32 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
     endpoints, run until Ctrl-C / SIGTERM / SIGHUP / duration_s, stop both."""
     from rich.table import Table
 
-    from groundstation.link import GsError
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    old = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
     sitl = Px4Sitl(cfg)
-    try:
+    with supervise.parent_signals_as_interrupt():
         try:
-            sitl.start()
-            console.print(
-                f"starting simplant + PX4 SITL instance {cfg.instance} "
-                f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}"
-            )
-            waited = sitl.wait_ready(ready_timeout_s)
-        except (Px4Missing, RuntimeError, ValueError, OSError) as e:
-            raise GsError(str(e)) from None
-        t = Table(title=f"PX4 on simplant ready ({waited:.1f} s)", show_header=False)
-        for k, v in sitl.endpoints().items():
-            t.add_row(k, v)
-        console.print(t)
-        console.print("Ctrl-C stops both processes.")
-        end = math.inf if duration_s is None else time.monotonic() + duration_s
-        while time.monotonic() < end:
-            d = sitl.dead()
-            if d is not None:
-                raise GsError(f"{d.name} exited with {d.p.returncode}:\n{d.tail()}")
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        codes = sitl.stop()
-        for s, h in old.items():
-            signal.signal(s, h)
+            try:
+                sitl.start()
+                console.print(
+                    f"starting simplant + PX4 SITL instance {cfg.instance} "
+                    f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}"
+                )
+                waited = sitl.wait_ready(ready_timeout_s)
+            except (Px4Missing, RuntimeError, ValueError, OSError) as e:
+                raise GsError(str(e)) from None
+            t = Table(title=f"PX4 on simplant ready ({waited:.1f} s)", show_header=False)
+            for k, v in sitl.endpoints().items():
+                t.add_row(k, v)
+            console.print(t)
+            console.print("Ctrl-C stops both processes.")
+            end = math.inf if duration_s is None else time.monotonic() + duration_s
+            while time.monotonic() < end:
+                d = sitl.dead()
+                if d is not None:
+                    raise GsError(f"{d.name} exited with {d.p.returncode}:\n{d.tail()}")
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            codes = sitl.stop()
     console.print(f"stopped: {codes}")
     return codes
