@@ -4,7 +4,8 @@ MAVProxy's own `mode NAME` does not know PX4's names), `arm throttle`, `takeoff 
 `param set` of a gain read back through the protocol.
 
 MAVProxy talks on the API link; our recording ground station on the GCS link checks each
-effect on the vehicle (HEARTBEAT, LOCAL_POSITION_NED, PARAM_VALUE).
+effect on the vehicle (HEARTBEAT, LOCAL_POSITION_NED, PARAM_VALUE). First of all, soon after
+MAVProxy's "Detected vehicle", `param set MIS_TAKEOFF_ALT 3.5` works (issue 20).
 """
 
 from __future__ import annotations
@@ -72,14 +73,43 @@ def test_mavproxy_mode_arm_takeoff_param_set(tmp_path) -> None:
         st.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & 0x10000000, 40)
         mp = MavProxy(api_port, tmp_path)
         try:
+            mp.wait_output("Detected vehicle", 30)
+            detected = time.monotonic()
             mp.wait_output("online system 1", 30)
             try:
+                _param_set_at_once(mp, st, detected)
                 _drive(mp, st)
             except (AssertionError, TimeoutError) as e:
                 raise AssertionError(f"{e}\n--- MAVProxy ---\n{mp.output[-3000:]}") from e
         finally:
             mp.stop()
         assert v.ap.alive(), v.output()
+
+
+def _param_set_at_once(mp: MavProxy, st: Station, detected: float) -> None:
+    """Issue 20: MAVProxy asks for `@PARAM/param.pck` over MAVLink FTP first; the autopilot
+    NAKs it at once (FileNotFound, as PX4), so MAVProxy falls back to PARAM_REQUEST_LIST and
+    `param set MIS_TAKEOFF_ALT 3.5` works within ~2 s of "Detected vehicle" on an idle
+    machine (it used to answer "Unable to find parameter" until MAVProxy's FTP request timed
+    out, ~20-30 s). Asked again every 0.5 s until it works; the bound is generous (a loaded
+    machine slows MAVProxy itself) yet far below the FTP timeout it replaces."""
+    done = None
+    while time.monotonic() - detected < 12.0:
+        mp.send("param set MIS_TAKEOFF_ALT 3.5")
+        time.sleep(0.5)
+        if st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(3.5):
+            done = time.monotonic() - detected
+            break
+    assert done is not None, "param set MIS_TAKEOFF_ALT did not work within 12 s"
+    print(f"MAVProxy: param set worked {done:.1f} s after 'Detected vehicle'")
+    assert "FTP: request timed out" not in mp.output, mp.output[-2000:]
+    mp.send("param set MIS_TAKEOFF_ALT 2.5")  # back to the default the flight below expects
+    wait_for(
+        lambda: st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(2.5),
+        10,
+        "MIS_TAKEOFF_ALT = 2.5 again",
+        poll=0.3,
+    )
 
 
 def _drive(mp: MavProxy, st: Station) -> None:
@@ -103,7 +133,7 @@ def _drive(mp: MavProxy, st: Station) -> None:
     st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == IN_AIR, 30, c)
     st.wait("LOCAL_POSITION_NED", lambda m: abs(m.z - (home.z - 2.5)) < 0.1, 30, c)
 
-    # MAVProxy tries MAVLink FTP first (not supported, not claimed), then PARAM_REQUEST_LIST.
+    # MAVProxy tried MAVLink FTP first (NAKed), then PARAM_REQUEST_LIST.
     wait_for(lambda: re.search(r"Received \d+ parameters", mp.output), 30, "MAVProxy params")
     old = st.param_read("FT_K1_X").param_value
     assert old != pytest.approx(2.5)
