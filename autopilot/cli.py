@@ -50,7 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
     p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
-    p.add_argument("--controller", choices=("ft", "pid", "smc"), help="overrides the params")
+    p.add_argument(
+        "--controller", choices=("ft", "pid", "smc", "ft_tuned"), help="overrides the params"
+    )
     p.add_argument("--estimator", choices=("ekf", "mocap", "truth"), help="overrides the params")
     p.add_argument("--zenoh-config", help="zenoh JSON5 config file")
     p.add_argument("--zenoh-listen", action="append", help="zenoh endpoint to listen on")
@@ -145,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    # SIGUSR1: "the measurement window starts now" (docs/timing.md; `gs bench` sends it).
+    signal.signal(signal.SIGUSR1, lambda _s, _f: ap.timing and ap.timing.mark_window())
     _schedule(args.cpu, args.priority)  # after build(): zenoh's threads keep normal priority
     mode = "real time" if args.realtime else "lockstep"
     print(
@@ -236,7 +240,8 @@ def _report_timing(ap, path: Path | None) -> None:
     rep = ap.timing.report()
     rep["lockstep"] = ap.lockstep
     rep["counters"] = ap.counters.as_dict()
-    print("autopilot: timing " + json.dumps(_finite(rep)), flush=True)
+    line = {k: v for k, v in rep.items() if k != "late_events"}  # the file has them
+    print("autopilot: timing " + json.dumps(_finite(line)), flush=True)
     if path is not None:
         rep["histograms"] = {f: s.histogram() for f, s in ap.timing.stats.items()}
         try:
