@@ -153,6 +153,7 @@ def test_ftp_answers_are_px4s(tmp_path) -> None:
         finally:
             probe.close()
     api = free_udp_port()
+    (tmp_path / "qs").mkdir()
     with vehicle(tmp_path / "qs", api_port=api):
         probe = Probe(f"udpin:127.0.0.1:{api}")
         try:

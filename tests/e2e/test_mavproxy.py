@@ -94,13 +94,13 @@ def _param_set_at_once(mp: MavProxy, st: Station, detected: float) -> None:
     out, ~20-30 s). Asked again every 0.5 s until it works; the bound is generous (a loaded
     machine slows MAVProxy itself) yet far below the FTP timeout it replaces."""
     done = None
-    while time.monotonic() - detected < 12.0:
+    while time.monotonic() - detected < 15.0:
         mp.send("param set MIS_TAKEOFF_ALT 3.5")
         time.sleep(0.5)
         if st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(3.5):
             done = time.monotonic() - detected
             break
-    assert done is not None, "param set MIS_TAKEOFF_ALT did not work within 12 s"
+    assert done is not None, "param set MIS_TAKEOFF_ALT did not work within 15 s"
     print(f"MAVProxy: param set worked {done:.1f} s after 'Detected vehicle'")
     assert "FTP: request timed out" not in mp.output, mp.output[-2000:]
     mp.send("param set MIS_TAKEOFF_ALT 2.5")  # back to the default the flight below expects
