@@ -116,6 +116,7 @@ class Autopilot:
     _autostarted: bool = False
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
+    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
     _stop: bool = False
     _truth_seen: bool = False
     _next_housekeeping: float = 0.0
@@ -194,9 +195,16 @@ class Autopilot:
         # Until the plant has answered, and again when it has gone quiet (a restarted plant
         # waits for its peer to speak first), tell it where we are.
         quiet = self._last_sensor_wall is not None and now_wall - self._last_sensor_wall > 1.0
+        full_scale = plant_codec.full_scale_of(self.controller)
         if (not self._plant_heard or quiet) and now_wall >= self._next_plant_hb:
+            # the full scale first: the plant checks it before its first step
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
             self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
             self._next_plant_hb = now_wall + 0.5
+        elif full_scale != self._full_scale_sent:
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         ident = self.identity()
@@ -406,13 +414,18 @@ class Autopilot:
         self._autostarted = True
         self.flight.arm(True, force=True)
         self.flight.landed_state = LANDED_IN_AIR
-        ok, why = self.flight.start_trajectory(name, absolute=True)
+        ok, why = self.flight.start_trajectory(
+            name, absolute=True, **self.params.flight.autostart_params
+        )
         if not ok:
             self.flight.events.append(Event(3, f"Autostart failed: {why}"))
 
     def _send_controls(self, usec: int) -> None:
         controls, mode, flags = plant_codec.actuator_fields(
-            self._u_applied, self.flight.armed and self._motors_on, self.lockstep
+            self._u_applied,
+            self.flight.armed and self._motors_on,
+            self.lockstep,
+            *plant_codec.full_scale_of(self.controller),
         )
         send_fast = getattr(self.plant, "send_fast", None)
         if send_fast is not None:  # wire order: time_usec, flags, controls[16], mode

@@ -181,18 +181,20 @@ def run_scenario(
     trajectory_params: dict[str, Any] | None = None,
     scenario_obj: Scenario | None = None,
     vehicle_obj: VehicleParams | None = None,
+    physics_rate_hz: float | None = None,
 ) -> RunResult:
     """One run from files: scenario/vehicle as simplant reads them (None = the paper's; the
     scenario's `vehicle` key when `vehicle` is None), the controller by name with gains from
     `params` / `params_path` (None = gains.toml) and its limits set to the vehicle's
     (`operator_limits`), the reference from the scenario's [reference] unless `trajectory`
     names one. `mass_kg` overrides the PLANT's mass only (the controller keeps its nominal
-    model). `scenario_obj` / `vehicle_obj`: already built ones (sweeps), instead of files."""
+    model). `scenario_obj` / `vehicle_obj`: already built ones (sweeps), instead of files.
+    `physics_rate_hz`: the plant's RK4 rate (None: the scenario's)."""
     sc = scenario_obj if scenario_obj is not None else load_scenario(scenario)
     veh = vehicle_obj if vehicle_obj is not None else vehicle_for(sc, vehicle, scenario or "")
     if mass_kg is not None:
         veh = dataclasses.replace(veh, mass_kg=float(mass_kg))
-    plant = Plant(veh, sc, seed=seed, ideal=ideal, physics_rate_hz=None)
+    plant = Plant(veh, sc, seed=seed, ideal=ideal, physics_rate_hz=physics_rate_hz)
     base = params if params is not None else load_params(params_path)
     ctrl = make_controller(controller, params=operator_limits(base, veh))
     if trajectory is None:

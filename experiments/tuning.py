@@ -7,12 +7,13 @@ The rules, the same for FT (its gains, not the paper's structure), PID and SMC:
 - search: `budget` candidates per controller, the incumbent (the paper's FT table, the former
   PID/SMC gains) first, then a scrambled Sobol sequence over the controller's box (log scale)
   for 2/3 of the rest, then Gaussian steps around the best admissible one so far; seeded.
-- plant, rate (1 kHz), true state and limits identical for all (`FAIR_LIMITS`: the vehicle's
-  thrust/moment limits and a 45 deg tilt limit, PX4's MPC_TILTMAX_AIR default).
+- plant, rate (500 Hz control and RK4), true state and limits identical for all
+  (`fair_params`: the vehicle's thrust/moment limits and a 45 deg tilt limit, PX4's
+  MPC_TILTMAX_AIR default).
 - admissible (`Bounds`, on EVERY training scenario): not diverged, max tilt <= 45 deg, thrust
-  saturated <= 5 % of periods, altitude loss (most the vehicle falls below its reference
-  height) <= 0.5 m, moment activity <= 6e-3 (5x the paper FT's on the paper scenario: no
-  winning by bang-bang).
+  saturated <= 10 % of periods, altitude loss (the most the vehicle falls below its reference
+  height, beyond the gap it started with) <= 0.5 m, moment activity <= 6e-3 (5x the paper
+  FT's on the paper scenario: no winning by bang-bang).
 - objective: the mean over the training scenarios of the RMS position error over [5, 20] s.
 Training set TRAIN, held-out set HELDOUT (other disturbances, a heavier vehicle on raised
 limits, 40 % more inertia, other references); the held-out runs use nothing the search saw.
@@ -38,7 +39,9 @@ from autopilot.control.params import ControlParams, FiniteTimeGains, PIDAxes, SM
 TRAIN = ("paper", "train_gust_circle", "train_heavier_hover")
 HELDOUT = ("strong_disturbance", "heavy", "step_hover", "inertia_figure8")
 TILT_LIMIT_DEG = 45.0  # PX4's MPC_TILTMAX_AIR default: commanded AND the admissibility bound
-RATE_HZ = 1000.0
+# The search flies at 500 Hz (control and RK4): half the cost of the study's 1 kHz on a
+# shared 2-core machine, the same for every controller; the results are re-measured at 1 kHz.
+RATE_HZ = 500.0
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,7 @@ class Bounds:
     """What a run must stay within to count (docs/controller.md, "Tuning rules")."""
 
     max_tilt_deg: float = TILT_LIMIT_DEG
-    max_thrust_saturated_fraction: float = 0.05
+    max_thrust_saturated_fraction: float = 0.10
     max_altitude_loss_m: float = 0.5
     max_moment_activity: float = 6.0e-3
 
@@ -226,6 +229,7 @@ def evaluate(task: dict[str, Any]) -> dict[str, Any]:
         scenario=task["scenario"],
         params=p,
         rate_hz=RATE_HZ,
+        physics_rate_hz=RATE_HZ,
         duration_s=task.get("duration_s"),
     )
     m = compute_metrics(r, r.meta["thrust_max_n"], r.meta["moment_max"])

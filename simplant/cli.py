@@ -209,8 +209,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{', ideal' if args.ideal else ''}",
         flush=True,
     )
+    from simplant.hil.full_scale import FullScaleMismatch
+
     try:
         counters = server.run()
+    except FullScaleMismatch as e:  # the pair must not fly: docs/wire-contract.md
+        return _fail(str(e))
     finally:
         server.close()
     s = counters.summary()

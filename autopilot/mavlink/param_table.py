@@ -246,8 +246,9 @@ def _control_misc() -> list[ParamDef]:
         _make("QS_VEH_ARM", c, "vehicle.arm_m", False),
         _make("QS_VEH_G", c, "vehicle.g_mps2", False),
         _make("QS_U1_MIN", c, "limits.thrust_min_n", True),
-        _make("QS_U1_MAX", c, "limits.thrust_max_n", True),
-        _make("QS_MOM_MAX", c, "limits.moment_max", True),
+        # the wire's full scale (docs/wire-contract.md): never changed under a flying vehicle
+        _make("QS_U1_MAX", c, "limits.thrust_max_n", False),
+        _make("QS_MOM_MAX", c, "limits.moment_max", False),
         _make("QS_UAZ_MIN", c, "limits.ua_z_min_mps2", True),
         _make("MPC_TILTMAX_AIR", c, "limits.tilt_max_deg", True),
     ]

@@ -97,3 +97,15 @@ def full_scale_announcement(thrust_full_n: float, moment_full: float) -> list[tu
         (wire.FULL_THRUST_NAME.encode(), float(thrust_full_n)),
         (wire.FULL_MOMENT_NAME.encode(), float(moment_full)),
     ]
+
+
+def full_scale_of(controller) -> tuple[float, float]:
+    """(full thrust N, full moment) the autopilot normalises by: its controller's limits."""
+    lim = controller.params.limits
+    return float(lim.thrust_max_n), float(lim.moment_max)
+
+
+def send_full_scale(mav, time_boot_ms: int, thrust_full_n: float, moment_full: float) -> None:
+    """The full-scale announcement on the plant link (docs/wire-contract.md, "Full scale")."""
+    for name, value in full_scale_announcement(thrust_full_n, moment_full):
+        mav.named_value_float_send(int(time_boot_ms) & 0xFFFFFFFF, name, value)

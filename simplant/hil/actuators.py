@@ -36,9 +36,12 @@ class Actuators:
     rejected: bool = False  # quad_x: a NaN/inf or out-of-range motor command, not used
 
 
-def decode_actuators(msg: Any) -> Actuators:
-    """HIL_ACTUATOR_CONTROLS -> Actuators via `quadsil.wire.inputs_from_controls`."""
-    u, bad = wire.inputs_from_controls(msg.controls)
+def decode_actuators(
+    msg: Any, thrust_full_n: float = wire.THRUST_MAX_N, moment_full: float = wire.MOMENT_MAX
+) -> Actuators:
+    """HIL_ACTUATOR_CONTROLS -> Actuators via `quadsil.wire.inputs_from_controls`, scaled by
+    the vehicle's full scale (its thrust_max_n and moment_max)."""
+    u, bad = wire.inputs_from_controls(msg.controls, thrust_full_n, moment_full)
     armed = bool(msg.mode & wire.MAV_MODE_FLAG_SAFETY_ARMED)
     return Actuators(
         time_usec=int(msg.time_usec),
@@ -90,6 +93,11 @@ class ActuatorInterpreter:
             raise ValueError(f"actuators: expected wrench or quad_x, got {mode!r}")
         self.mode = mode
         self.motors = QuadXMotors(motor_params(vehicle)) if mode == "quad_x" else None
+        # wrench: normalised by the vehicle's limits (the autopilot must use the same)
+        self.full_scale = (
+            getattr(vehicle, "thrust_max_n", wire.THRUST_MAX_N),
+            getattr(vehicle, "moment_max", wire.MOMENT_MAX),
+        )
         self.commands: Motors = (0.0, 0.0, 0.0, 0.0)
 
     def reset(self) -> None:
@@ -98,7 +106,9 @@ class ActuatorInterpreter:
             self.motors.reset()
 
     def decode(self, msg: Any) -> Actuators:
-        return decode_actuators(msg) if self.motors is None else decode_motor_commands(msg)
+        if self.motors is None:
+            return decode_actuators(msg, *self.full_scale)
+        return decode_motor_commands(msg)
 
     def step_inputs(self, a: Actuators | None, dt_s: float) -> tuple[Inputs, bool]:
         """(inputs to hold over the next dt_s, armed) for the controls `a` (None: none)."""

@@ -21,6 +21,7 @@ from typing import Any, Protocol
 from quadsil import frames, signing, wire
 from simplant.hil.actuators import ActuatorInterpreter, Actuators, Inputs
 from simplant.hil.encoding import Encoder
+from simplant.hil.full_scale import check_full_scale
 from simplant.hil.lockstep import run_lockstep
 from simplant.hil.parsing import MSG_ACTUATORS, DatagramParser
 from simplant.hil.realtime import run_realtime
@@ -140,6 +141,7 @@ class HilServer:
             getattr(vehicle, "actuators", None), "mode", "wrench"
         )
         self.actuators = ActuatorInterpreter(mode, vehicle)
+        self._vehicle = vehicle if mode == "wrench" else None  # quad_x: motors, not limits
         self._stop = False
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -314,6 +316,7 @@ class HilServer:
         for m in msgs:
             if m.get_msgId() != MSG_ACTUATORS:
                 c.other_messages += 1
+                check_full_scale(m, self._vehicle)  # raises FullScaleMismatch
                 continue
             if want_usec is not None and m.time_usec != want_usec:
                 c.stale_controls += 1
