@@ -5,7 +5,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint demo paper bench soak clean
+.PHONY: venv test lint demo paper sweep tune bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,16 @@ demo: $(STAMP)
 
 paper: $(STAMP)
 	MAVLINK20=1 $(PY) -m experiments.paper --out results/paper
+
+# Every controller over N seeded random scenarios on dask (local cluster; SCHEDULER=tcp://h:8786
+# for a remote one): results/sweep/{summary.json, boxplots.png}. Run before `make paper`.
+SWEEP_ARGS ?=
+sweep: $(STAMP)
+	MAVLINK20=1 $(PY) -m experiments.sweep --out results/sweep $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(SWEEP_ARGS)
+
+# The tuning of docs/controller.md (same rules for ft, pid, smc): results/tuning/tuning.json.
+tune: $(STAMP)
+	MAVLINK20=1 $(PY) -m experiments.tuning --out results/tuning $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 bench: $(STAMP)
 	MAVLINK20=1 $(PY) -m bench.run

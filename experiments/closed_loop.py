@@ -66,8 +66,11 @@ def run_closed_loop(
     duration_s: float,
     dt_s: float = 0.001,
     name: str | None = None,
+    record_internals: bool = True,
 ) -> RunResult:
-    """Close the loop for duration_s at period dt_s (plant and controller both reset first)."""
+    """Close the loop for duration_s at period dt_s (plant and controller both reset first).
+    `record_internals=False` skips the controller's internals (searches and sweeps: a third
+    of the cost of a finite-time run; the observer and attitude-error metrics need them)."""
     controller.reset()
     plant.reset()
     n = round(duration_s / dt_s)
@@ -113,8 +116,9 @@ def run_closed_loop(
         cols["ua"].append(out.u_applied)
         cols["lt"].append(st.lumped_force_mps2)
         cols["ltau"].append(st.lumped_torque_radps2)
-        for key, val in out.internals.items():
-            internals.setdefault(key, []).append(val)
+        if record_internals:
+            for key, val in out.internals.items():
+                internals.setdefault(key, []).append(val)
         st = plant.step(out.u_commanded, dt_s)
         p = st.position_m
         if not all(math.isfinite(c) for c in p) or math.dist(p, ref.position_m) > ABORT_ERROR_M:
@@ -182,6 +186,7 @@ def run_scenario(
     scenario_obj: Scenario | None = None,
     vehicle_obj: VehicleParams | None = None,
     physics_rate_hz: float | None = None,
+    record_internals: bool = True,
 ) -> RunResult:
     """One run from files: scenario/vehicle as simplant reads them (None = the paper's; the
     scenario's `vehicle` key when `vehicle` is None), the controller by name with gains from
@@ -204,7 +209,10 @@ def run_scenario(
         traj = make_trajectory(trajectory, **(trajectory_params or {}))
         traj_name = trajectory
     dur = sc.duration_s if duration_s is None else duration_s
-    res = run_closed_loop(ctrl, plant, traj, dur, 1.0 / rate_hz, name=name or controller)
+    res = run_closed_loop(
+        ctrl, plant, traj, dur, 1.0 / rate_hz, name=name or controller,
+        record_internals=record_internals,
+    )  # fmt: skip
     res.meta.update(
         {
             "controller": controller,

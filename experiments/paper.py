@@ -213,84 +213,141 @@ def _metrics(r: RunResult) -> dict[str, Any]:
     return compute_metrics(r, r.meta["thrust_max_n"], r.meta["moment_max"])
 
 
+def study_run(task: dict[str, Any]) -> tuple[dict[str, Any], RunResult | None]:
+    """One run of the study on a dask worker: (its metrics, the run itself if `keep`)."""
+    r = run_scenario(
+        task["controller"],
+        scenario=task["scenario"],
+        params=task["params"],
+        mass_kg=task.get("mass_kg"),
+        name=task["name"],
+    )
+    return _metrics(r), (r if task.get("keep") else None)
+
+
+def study_tasks(base: ControlParams, extras: bool) -> list[dict[str, Any]]:
+    """Every run of the study: (group, key) says where its metrics go."""
+    fair = fair_params(base)
+    t: list[dict[str, Any]] = [
+        {"group": "main", "key": n, "controller": n, "scenario": SCENARIO, "params": fair,
+         "name": n, "keep": True}
+        for n in CONTROLLERS
+    ]  # fmt: skip
+    if not extras:
+        return t
+    # the training scenarios' scores come from the tuning itself (results/tuning)
+    for label, scenarios in (("heldout", HELDOUT),):
+        for sc in scenarios:
+            for n in CONTROLLERS:
+                t.append({"group": label, "key": (sc, n), "controller": n, "scenario": sc,
+                          "params": fair, "name": f"{n}_{sc}"})  # fmt: skip
+    for n in CONTROLLERS:
+        t.append({"group": "heavy", "key": n, "controller": n, "scenario": SCENARIO,
+                  "params": fair, "mass_kg": HEAVY_MASS_KG, "name": f"{n}_heavy"})  # fmt: skip
+    # a few ablations only (CPU): the rest are one `--params` run away (docs/controller.md)
+    ablations: list[tuple[str, ControlParams]] = [("paper_limits_no_tilt_limit", base)]
+    for label, sw in (
+        ("observers_off", {"observers": False}),
+        ("all_off", {"network": False, "observers": False, "auxiliary": False,
+                     "finite_time": False}),
+    ):  # fmt: skip
+        ablations.append((label, ablation_params(fair, **sw)))
+    ablations.append(("tilt_limit_30deg", tilt_params(base, 30.0)))
+    for label, p in ablations:
+        t.append({"group": "ablation", "key": label, "controller": "ft", "scenario": SCENARIO,
+                  "params": p, "name": f"ft_{label}"})  # fmt: skip
+    for label, (ctrl, p) in former_baselines(base).items():
+        for sc in (SCENARIO, "strong_disturbance", "heavy"):
+            t.append({"group": "former", "key": (label, sc), "controller": ctrl,
+                      "scenario": sc, "params": p, "name": f"{label}_{sc}"})  # fmt: skip
+    return t
+
+
+def training_scores(path: Path) -> dict[str, Any]:
+    """The tuning's own runs on TRAIN: the chosen candidates (ft: the paper's incumbent for
+    "ft", the chosen one for "ft_tuned")."""
+    t = json.loads(path.read_text())
+    out: dict[str, dict[str, dict]] = {}
+    pick = {"ft": ("ft", 0), "ft_tuned": ("ft", None), "pid": ("pid", None), "smc": ("smc", None)}
+    for name, (kind, row) in pick.items():
+        if kind not in t:
+            continue
+        chosen = t[kind]["rows"][row] if row is not None else t[kind]["best"]
+        if chosen is None:
+            continue
+        for sc, m in chosen["runs"].items():
+            out.setdefault(sc, {})[name] = m
+    meta = t.get("meta", {})
+    return {
+        "path": str(path),
+        "rate_hz": meta.get("rate_hz", 0.0),
+        "budget": meta.get("budget_per_controller"),
+        "train": out,
+    }
+
+
 def run_study(
     out: Path,
     params_path: str | None = None,
     extras: bool = True,
     save_runs: bool = True,
     sweep_summary: Path | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    processes: bool = True,
 ) -> dict:
+    """Every run of the study on a dask cluster (a local one by default), then the table,
+    the JSON and the figures in `out`."""
+    from experiments.parallel import open_client, run_tasks
+
     out.mkdir(parents=True, exist_ok=True)
     base = load_params(params_path)
-    fair = fair_params(base)
+    t0 = time.perf_counter()
+    tasks = study_tasks(base, extras)
+    with open_client(scheduler, workers, processes) as client:
+        results, failures = run_tasks(client, study_run, tasks)
+    if failures:
+        raise RuntimeError("study runs failed: " + "; ".join(f.reason for f in failures))
     runs: dict[str, RunResult] = {}
     metrics: dict[str, Any] = {}
-    t0 = time.perf_counter()
+    sets: dict[str, dict[str, dict]] = {"heldout": {}}
+    heavy: dict[str, Any] = {}
+    abl: dict[str, Any] = {}
+    former: dict[str, dict[str, Any]] = {}
+    for task, (m, run) in zip(tasks, results, strict=True):
+        g, k = task["group"], task["key"]
+        if g == "main":
+            metrics[k], runs[k] = m, run
+        elif g in sets:
+            sets[g].setdefault(k[0], {})[k[1]] = m
+        elif g == "heavy":
+            heavy[k] = m
+        elif g == "ablation":
+            abl[k] = m
+        else:
+            former.setdefault(k[0], {})[k[1]] = m
     for name in CONTROLLERS:
-        r = run_scenario(name, scenario=SCENARIO, params=fair)
-        runs[name] = r
-        metrics[name] = _metrics(r)
         m = metrics[name]
         print(
             f"{name:8s} rms {m['rms_position_error_m'] * 100:.2f} cm  tilt "
-            f"{m['max_tilt_deg']:.1f} deg  settle {m['settling_time_s']} s  wall {r.wall_s:.2f} s",
+            f"{m['max_tilt_deg']:.1f} deg  settle {m['settling_time_s']} s",
             flush=True,
         )
         if save_runs:
-            save_npz(r, out / "runs" / f"{name}.npz")
+            save_npz(runs[name], out / "runs" / f"{name}.npz")
     extra: dict[str, Any] = {}
     if extras:
-        sets: dict[str, dict[str, dict]] = {"train": {}, "heldout": {}}
-        for label, scenarios in (("train", TRAIN), ("heldout", HELDOUT)):
-            for sc in scenarios:
-                sets[label][sc] = {}
-                for name in CONTROLLERS:
-                    r = run_scenario(name, scenario=sc, params=fair, name=f"{name}_{sc}")
-                    sets[label][sc][name] = _metrics(r)
-            print(f"{label}: done", flush=True)
         extra["scenario_sets"] = sets
-        heavy = {}
-        for name in CONTROLLERS:
-            r = run_scenario(
-                name, scenario=SCENARIO, params=fair, mass_kg=HEAVY_MASS_KG, name=f"{name}_heavy"
-            )
-            heavy[name] = _metrics(r)
         extra["heavy_vehicle"] = {
             "plant_mass_kg": HEAVY_MASS_KG,
             "controller_mass_kg": base.vehicle.mass_kg,
             **heavy,
         }
-        abl = {}
-        r = run_scenario("ft", scenario=SCENARIO, params=base, name="ft_paper_limits")
-        abl["paper_limits_no_tilt_limit"] = _metrics(r)
-        for label, sw in (
-            ("network_off", {"network": False}),
-            ("observers_off", {"observers": False}),
-            ("auxiliary_off", {"auxiliary": False}),
-            ("finite_time_off", {"finite_time": False}),
-            (
-                "all_off",
-                {"network": False, "observers": False, "auxiliary": False, "finite_time": False},
-            ),
-        ):
-            r = run_scenario(
-                "ft", scenario=SCENARIO, params=ablation_params(fair, **sw), name=f"ft_{label}"
-            )
-            abl[label] = _metrics(r)
-        r = run_scenario("ft", scenario=SCENARIO, params=tilt_params(base, 30.0), name="ft_tilt30")
-        abl["tilt_limit_30deg"] = _metrics(r)
         extra["ft_ablations"] = abl
-        former = {}
-        for label, (ctrl, p) in former_baselines(base).items():
-            former[label] = {}
-            for sc in (SCENARIO, "strong_disturbance", "heavy"):
-                r = run_scenario(ctrl, scenario=sc, params=p, name=f"{label}_{sc}")
-                former[label][sc] = _metrics(r)
         extra["former_baselines"] = former
-        print(
-            "ablations: "
-            + ", ".join(f"{k} {v['rms_position_error_m'] * 100:.2f} cm" for k, v in abl.items())
-        )
+    tuning_json = Path("results/tuning/tuning.json")
+    if extras and tuning_json.exists():
+        extra["tuning"] = training_scores(tuning_json)
     sweep = None
     if sweep_summary is not None and sweep_summary.exists():
         sweep = json.loads(sweep_summary.read_text())
@@ -339,8 +396,17 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         " 'out of bounds' = outside the tuning bounds above.\n\n"
     )
     sets = extra["scenario_sets"]
-    text += "\n## Training scenarios (what the tuned rows were tuned on)\n\n" + cell_doc
-    text += scenario_table(sets["train"], CONTROLLERS)
+    text += "\n## Training scenarios (what the tuned rows were tuned on)\n\n"
+    tr = extra.get("tuning")
+    if tr:
+        text += (
+            f"From {tr['path']} (the search itself, {tr['rate_hz']:g} Hz, budget "
+            f"{tr['budget']} candidates per controller): the chosen candidate's runs; for ft the "
+            "paper's gains (the search's first candidate).\n\n" + cell_doc
+        )
+        text += scenario_table(tr["train"], CONTROLLERS)
+    else:
+        text += "No results/tuning/tuning.json: run `make tune` for the training scores.\n"
     text += "\n## Held-out scenarios (none of them seen by the tuning)\n\n" + cell_doc
     text += scenario_table(sets["heldout"], CONTROLLERS)
     text += "\n## Sweep (`make sweep`)\n\n"
@@ -384,14 +450,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--sweep", default="results/sweep/summary.json", help="sweep summary to include if present"
     )
+    ap.add_argument("--scheduler", default=None, help="dask scheduler (default: a local cluster)")
+    ap.add_argument("--workers", type=int, default=None, help="local cluster worker processes")
     a = ap.parse_args(argv)
-    run_study(
-        Path(a.out),
-        a.params,
-        extras=not a.no_extras,
-        save_runs=not a.no_npz,
-        sweep_summary=Path(a.sweep),
-    )
+    from experiments.parallel import SchedulerUnreachable
+
+    try:
+        run_study(
+            Path(a.out),
+            a.params,
+            extras=not a.no_extras,
+            save_runs=not a.no_npz,
+            sweep_summary=Path(a.sweep),
+            scheduler=a.scheduler,
+            workers=a.workers,
+        )
+    except SchedulerUnreachable as e:
+        print(f"paper: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -186,7 +186,9 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     params = operator_limits(fair_params(load_params(task.get("params_path"))), veh)
     ctrl = make_controller(task["controller"], params=params)
     plant = Plant(veh, sc, seed=task["sample"]["index"], physics_rate_hz=None)
-    res = run_closed_loop(ctrl, plant, traj, sc.duration_s, 1.0 / task["rate_hz"])
+    res = run_closed_loop(
+        ctrl, plant, traj, sc.duration_s, 1.0 / task["rate_hz"], record_internals=False
+    )
     m = compute_metrics(res, veh.thrust_max_n, veh.moment_max)
     keep = (
         "rms_position_error_m",

@@ -12,8 +12,8 @@ The rules, the same for FT (its gains, not the paper's structure), PID and SMC:
   MPC_TILTMAX_AIR default).
 - admissible (`Bounds`, on EVERY training scenario): not diverged, max tilt <= 45 deg, thrust
   saturated <= 10 % of periods, altitude loss (the most the vehicle falls below its reference
-  height, beyond the gap it started with) <= 0.5 m, moment activity <= 6e-3 (5x the paper
-  FT's on the paper scenario: no winning by bang-bang).
+  height, beyond the gap it started with) <= 0.5 m, moment activity <= 5x the paper-gain
+  FT's on the same scenario (no winning by bang-bang or chattering).
 - objective: the mean over the training scenarios of the RMS position error over [5, 20] s.
 Training set TRAIN, held-out set HELDOUT (other disturbances, a heavier vehicle on raised
 limits, 40 % more inertia, other references); the held-out runs use nothing the search saw.
@@ -51,23 +51,28 @@ class Bounds:
     max_tilt_deg: float = TILT_LIMIT_DEG
     max_thrust_saturated_fraction: float = 0.10
     max_altitude_loss_m: float = 0.5
-    max_moment_activity: float = 6.0e-3
+    # moment activity at most this times the paper-gain FT's on the same scenario and rate
+    # (activity per period depends on the rate: the reference is always measured alongside)
+    moment_activity_factor: float = 5.0
 
-    def violations(self, m: dict[str, Any]) -> list[str]:
-        """Why a run's metrics are not admissible ([] = admissible)."""
+    def violations(self, m: dict[str, Any], activity_ref: float | None = None) -> list[str]:
+        """Why a run's metrics are not admissible ([] = admissible); `activity_ref`: the
+        paper-gain FT's moment activity on the same scenario (None: not checked)."""
         out = []
         if m.get("diverged"):
             out.append("diverged")
-        checks = (
+        checks = [
             ("max_tilt_deg", self.max_tilt_deg, "tilt"),
             ("thrust_saturated_fraction", self.max_thrust_saturated_fraction, "thrust saturation"),
             ("altitude_loss_m", self.max_altitude_loss_m, "altitude loss"),
-            ("moment_activity", self.max_moment_activity, "moment activity"),
-        )
+        ]
+        if activity_ref is not None:
+            bound = self.moment_activity_factor * activity_ref
+            checks.append(("moment_activity", bound, "moment activity"))
         for key, bound, label in checks:
             v = m.get(key)
             if v is None or not math.isfinite(v) or v > bound:
-                out.append(f"{label} {v if v is None else round(v, 4)} > {bound:g}")
+                out.append(f"{label} {v if v is None else round(v, 4)} > {bound:.4g}")
         return out
 
 
@@ -231,6 +236,7 @@ def evaluate(task: dict[str, Any]) -> dict[str, Any]:
         rate_hz=RATE_HZ,
         physics_rate_hz=RATE_HZ,
         duration_s=task.get("duration_s"),
+        record_internals=False,
     )
     m = compute_metrics(r, r.meta["thrust_max_n"], r.meta["moment_max"])
     keep = (
@@ -246,12 +252,15 @@ def evaluate(task: dict[str, Any]) -> dict[str, Any]:
     return {k: m[k] for k in keep} | {"wall_s": r.wall_s}
 
 
-def score(per_scenario: dict[str, dict[str, Any]]) -> tuple[bool, float, list[str]]:
+def score(
+    per_scenario: dict[str, dict[str, Any]], activity_ref: dict[str, float] | None = None
+) -> tuple[bool, float, list[str]]:
     """(admissible on every scenario, objective = mean RMS, violations)."""
     why: list[str] = []
     rms = []
     for sc, m in per_scenario.items():
-        why += [f"{sc}: {v}" for v in BOUNDS.violations(m)]
+        ref = (activity_ref or {}).get(sc)
+        why += [f"{sc}: {v}" for v in BOUNDS.violations(m, ref)]
         r = m.get("rms_position_error_m")
         rms.append(r if r is not None and math.isfinite(r) else math.inf)
     return not why, float(np.mean(rms)) if rms else math.inf, why
@@ -283,10 +292,7 @@ def _evaluate_all(client, cands: dict[str, list[dict[str, float]]], scenarios, e
                 runs[s] = (
                     results[i] if results[i] is not None else {"diverged": True, "failed": True}
                 )
-            ok, obj, why = score(runs)
-            out[k].append(
-                {"candidate": c, "admissible": ok, "objective": obj, "why": why, "runs": runs}
-            )
+            out[k].append({"candidate": c, "runs": runs})
     for f in failures:
         print(f"  run failed: {f.task['controller']} {f.task['scenario']}: {f.reason}", flush=True)
     return out
@@ -300,7 +306,7 @@ def best_of(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
 def tune(
     client,
     controllers: tuple[str, ...] = ("ft", "pid", "smc"),
-    budget: int = 24,
+    budget: int = 8,
     seed: int = 0,
     scenarios: tuple[str, ...] = TRAIN,
     params_path: str | None = None,
@@ -317,7 +323,20 @@ def tune(
     first = {
         k: [SPACES[k].incumbent, *global_candidates(SPACES[k], n_global, seed)] for k in controllers
     }
+    if "ft" not in first:  # the paper-gain FT is every search's activity reference
+        first["ft"] = [SPACES["ft"].incumbent]
     rows = _evaluate_all(client, first, scenarios, extra)
+    ref_runs = rows["ft"][0]["runs"]
+    activity_ref = {sc: m.get("moment_activity") for sc, m in ref_runs.items()}
+
+    def scored(rs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        for r in rs:
+            r["admissible"], r["objective"], r["why"] = score(r["runs"], activity_ref)
+        return rs
+
+    for k in rows:
+        scored(rows[k])
+    rows = {k: rows[k] for k in controllers}
     second = {}
     for k in controllers:
         b = best_of(rows[k]) or min(rows[k], key=lambda r: (len(r["why"]), r["objective"]))
@@ -325,8 +344,10 @@ def tune(
     if n_local:
         more = _evaluate_all(client, second, scenarios, extra)
         for k in controllers:
-            rows[k] += more[k]
-    return {k: {"rows": rows[k], "best": best_of(rows[k])} for k in controllers}
+            rows[k] += scored(more[k])
+    out: dict[str, Any] = {k: {"rows": rows[k], "best": best_of(rows[k])} for k in controllers}
+    out["activity_reference"] = activity_ref
+    return out
 
 
 def tuned_params(base: ControlParams, best: dict[str, dict[str, float]]) -> ControlParams:
@@ -345,7 +366,8 @@ def tuned_params(base: ControlParams, best: dict[str, dict[str, float]]) -> Cont
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=24, help="candidates per controller")
+    ap.add_argument("--budget", type=int, default=8, help="candidates per controller")
+    ap.add_argument("--duration", type=float, default=12.0, help="s per run (RMS over [5, T])")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--controllers", default="ft,pid,smc")
     ap.add_argument("--out", default="results/tuning")
@@ -360,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         with open_client(a.scheduler, a.workers) as client:
-            report = tune(client, kinds, a.budget, a.seed)
+            report = tune(client, kinds, a.budget, a.seed, duration_s=a.duration)
     except SchedulerUnreachable as e:
         print(f"tuning: {e}", file=sys.stderr)
         return 2
@@ -373,7 +395,8 @@ def main(argv: list[str] | None = None) -> int:
         "state": "true state",
         "tilt_limit_deg": TILT_LIMIT_DEG,
         "bounds": dataclasses.asdict(BOUNDS),
-        "objective": "mean over TRAIN of rms_position_error_m over [5, 20] s",
+        "duration_s": a.duration,
+        "objective": f"mean over TRAIN of rms_position_error_m over [5, {a.duration:g}] s",
         "wall_s": time.perf_counter() - t0,
     }
     (out / "tuning.json").write_text(json.dumps(report, indent=2) + "\n")

@@ -15,6 +15,8 @@ from experiments.paper import ablation_params, run_study
 
 KEYS = {
     "rms_position_error_m",
+    "max_tilt_deg",
+    "altitude_loss_m",
     "max_position_error_m",
     "settling_time_s",
     "thrust_saturated_fraction",
@@ -28,14 +30,15 @@ KEYS = {
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    metrics = run_study(out, extras=False, save_runs=False)
+    # the four main runs on one in-process worker (no worker processes to start)
+    metrics = run_study(out, extras=False, save_runs=False, workers=1, processes=False)
     return out, metrics
 
 
 def test_outputs_are_complete(study):
     out, _ = study
     m = json.loads((out / "metrics.json").read_text())
-    for name in ("ft", "pid", "smc"):
+    for name in ("ft", "ft_tuned", "pid", "smc"):
         assert set(m[name]) >= KEYS, name
         assert len(m[name]["max_applied_moment"]) == 3
     assert (out / "table.md").read_text().startswith("# The paper's comparison")
