@@ -99,8 +99,10 @@ def _tail(m: dict[str, Any], settle: str) -> str:
     return f"{fin} | {sat} | {tilt} | {settle} | {m['diverged']} |\n"
 
 
-def admissible(m: dict[str, Any]) -> bool:
-    return not BOUNDS.violations(m)
+def admissible(m: dict[str, Any], ref: dict[str, Any] | None = None) -> bool:
+    """Within the tuning bounds; `ref`: the paper-gain FT's run on the same scenario (the
+    moment-activity reference)."""
+    return not BOUNDS.violations(m, ref.get("moment_activity") if ref else None)
 
 
 def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
@@ -120,7 +122,7 @@ def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {best} |")
     lines.append(
         "| within the tuning bounds | "
-        + " | ".join("yes" if admissible(metrics[n]) else "NO" for n in names)
+        + " | ".join("yes" if admissible(metrics[n], metrics.get("ft")) else "NO" for n in names)
         + " | |"
     )
     mm = [metrics[n]["max_applied_moment"] for n in names]
@@ -156,7 +158,7 @@ def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
     return text
 
 
-def _cell(m: dict[str, Any] | None) -> str:
+def _cell(m: dict[str, Any] | None, ref: dict[str, Any] | None = None) -> str:
     if m is None:
         return "failed"
     if m["diverged"]:
@@ -165,7 +167,7 @@ def _cell(m: dict[str, Any] | None) -> str:
     tilt = _fmt(m["max_tilt_deg"], 1.0, "{:.0f}")
     sat = _fmt(m["thrust_saturated_fraction"], 100.0, "{:.1f}")
     loss = _fmt(m["altitude_loss_m"], 1.0, "{:.2f}")
-    flag = "" if admissible(m) else " (out of bounds)"
+    flag = "" if admissible(m, ref) else " (out of bounds)"
     return f"{rms} cm, {tilt} deg, {sat} %, {loss} m{flag}"
 
 
@@ -175,13 +177,16 @@ def scenario_table(results: dict[str, dict[str, dict]], names: tuple[str, ...]) 
     head = "| scenario | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
     rows = ""
     for sc, per in results.items():
-        rows += f"| {sc} | " + " | ".join(_cell(per.get(n)) for n in names) + " |\n"
+        ref = per.get("ft")
+        rows += f"| {sc} | " + " | ".join(_cell(per.get(n), ref) for n in names) + " |\n"
     mean = []
     for n in names:
         ms = [per[n] for per in results.values() if per.get(n) is not None]
         ok = [m["rms_position_error_m"] for m in ms if not m["diverged"]]
         bad = sum(1 for m in ms if m["diverged"])
-        out = sum(1 for m in ms if not admissible(m))
+        out = sum(
+            1 for sc, per in results.items() if per.get(n) and not admissible(per[n], per.get("ft"))
+        )
         avg = f"{100 * sum(ok) / len(ok):.2f} cm" if ok else "n/a"
         mean.append(f"mean RMS {avg}; diverged {bad}/{len(ms)}; out of bounds {out}/{len(ms)}")
     rows += "| **all** | " + " | ".join(mean) + " |\n"
@@ -385,8 +390,8 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         f"objective (mean RMS), rate and true state; admissible only if, on every training "
         f"scenario, max tilt <= {b.max_tilt_deg:g} deg, thrust saturated <= "
         f"{b.max_thrust_saturated_fraction:.0%} of periods, altitude loss <= "
-        f"{b.max_altitude_loss_m:g} m, moment activity <= {b.max_moment_activity:g}, no "
-        "divergence.\n\n"
+        f"{b.max_altitude_loss_m:g} m, moment activity <= {b.moment_activity_factor:g}x the "
+        "paper-gain ft's on the same scenario, no divergence.\n\n"
     )
     text += make_table(metrics, CONTROLLERS)
     if not extra:

@@ -27,6 +27,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -206,7 +207,9 @@ def global_candidates(space: Space, n: int, seed: int) -> list[dict[str, float]]
 
     if n <= 0:
         return []
-    pts = qmc.Sobol(d=len(space.box), scramble=True, seed=seed).random(n)
+    with warnings.catch_warnings():  # a budget need not be a power of 2
+        warnings.filterwarnings("ignore", message="The balance properties", category=UserWarning)
+        pts = qmc.Sobol(d=len(space.box), scramble=True, seed=seed).random(n)
     return [_from_unit(space, p) for p in pts]
 
 
