@@ -51,6 +51,7 @@ def run_lockstep(srv: HilServer) -> None:
         t_usec = srv.time_usec(srv.k)
         packets = srv._encode(srv.k)
         sent_at = srv._send(packets)
+        srv.gc.after_send()
         got = None
         while got is None and not srv._stop:
             if tr.stream and tr.peer is None:  # the client left: wait for the next one

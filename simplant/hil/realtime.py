@@ -43,6 +43,7 @@ def run_realtime(srv: HilServer) -> None:
         k = srv.k
         t_usec = srv.time_usec(k)
         sent_at = srv._send(packets)
+        srv.gc.after_send()
         lag = sent_at - (t0 + k * dt)
         c.step_lag.add(lag)
         if lag > late_after:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from quadsil import frames, signing, wire
+from quadsil.gcpolicy import LoopGc
 from simplant.hil.actuators import ActuatorInterpreter, Actuators, Inputs
 from simplant.hil.encoding import Encoder
 from simplant.hil.lockstep import run_lockstep
@@ -136,6 +137,8 @@ class HilServer:
         self.parser = DatagramParser()
         self.clock = clock
         self.pacer = Pacer(self.config.speed_factor, clock=clock)
+        # The collector runs after each send, on schedule, not inside a step (quadsil.gcpolicy).
+        self.gc = LoopGc()
         self.home = _plant_home(plant)
         self.gravity_mps2 = _plant_gravity(plant)
         self.dt_s = 1.0 / self.config.rate_hz
@@ -226,7 +229,9 @@ class HilServer:
     def run(self) -> HilCounters:
         """Wait for the peer, then exchange steps until the duration or stop()."""
         self.open()
+        self.gc.start()  # everything is built: freeze it, before anyone waits on us
         if self.transport.listen and self.transport.peer is None and not self._wait_for_peer():
+            self.gc.stop()
             return self.counters
         t0 = time.monotonic()  # the peer is here: what follows is the stepping itself
         try:
@@ -237,6 +242,8 @@ class HilServer:
         finally:
             self.counters.stepping_wall_s = time.monotonic() - t0
             self.counters.paced_sleep_s = self.pacer.slept_s
+            self.gc.stop()
+            self.counters.gc = self.gc.report()
             if self._log is not None:
                 self._log.flush()
         return self.counters

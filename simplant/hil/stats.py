@@ -83,6 +83,7 @@ class HilCounters:
     step_lag: LatencyStats = field(default_factory=LatencyStats)  # real time: send - deadline
     stepping_wall_s: float = 0.0  # wall time from the first step sent to the last one taken
     paced_sleep_s: float = 0.0  # lockstep: wall time slept to hold the speed factor
+    gc: dict[str, Any] = field(default_factory=dict)  # quadsil.gcpolicy report of the loop
 
     def summary(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -112,4 +113,6 @@ class HilCounters:
         d["round_trip_us"] = self.round_trip.summary()
         if self.step_lag.count:
             d["step_lag_us"] = self.step_lag.summary()
+        if self.gc:
+            d["gc"] = self.gc
         return d

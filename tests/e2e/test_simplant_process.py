@@ -412,7 +412,11 @@ def test_realtime_steps_on_the_wall_clock(start):
     wall = time.monotonic() - t0 - 1.0  # minus the final recv timeout
     stats = plant.stats()
     assert stats["steps"] == 500
-    assert wall == pytest.approx(1.0, abs=0.15)  # real time, not as fast as possible
+    # Real time, not as fast as possible (500 lockstep steps take ~0.1 s): the plant's own
+    # stepping clock holds 1 s; the test's clock only bounds it from below (a busy machine
+    # may start the test's clock early, never late).
+    assert stats["stepping_wall_s"] == pytest.approx(1.0, abs=0.15)
+    assert wall >= 0.85
     assert n >= 490
     assert stats["round_trip_us"]["count"] >= 490
     # generous (other processes share the 2 cores): catches an order-of-magnitude
