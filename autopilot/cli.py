@@ -236,11 +236,11 @@ def _report_timing(ap, path: Path | None) -> None:
 
 def build(args: argparse.Namespace):
     from autopilot.control.registry import make_controller
-    from autopilot.core import Autopilot
     from autopilot.estimation import make_estimator
     from autopilot.estimation.params import OriginParams
     from autopilot.estimation.params import load_params as load_estimator_params
     from autopilot.flight.logic import FlightLogic
+    from autopilot.loop import PLANT_MESSAGES, Autopilot
     from autopilot.mavlink.gcs import GcsEndpoint
     from autopilot.mavlink.link import Link
     from autopilot.mavlink.udp_server import UdpServerLink
@@ -263,7 +263,7 @@ def build(args: argparse.Namespace):
         o = OriginParams("configured", origin.lat_deg, origin.lon_deg, origin.alt_m)
         return make_estimator("truth", replace(est_params, origin=o))
 
-    hover = float(getattr(controller, "hover_thrust_n", 0.8 * 9.81))
+    hover = controller.hover_thrust_n
     flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
     plant = (
         UdpServerLink(args.plant, args.sysid, 1, "plant")
@@ -271,11 +271,8 @@ def build(args: argparse.Namespace):
         else Link(args.plant, args.sysid, 1, "plant")  # serial, tcp: pymavlink's own
     )
     s = params.streams
-    if hasattr(plant, "wanted"):
-        from autopilot.core import PLANT_MESSAGES
-
-        plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
-        plant.fast = hilcodec.BY_ID  # the per-step HIL frames: struct, not pymavlink
+    plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
+    plant.fast = hilcodec.BY_ID  # the per-step HIL frames: struct, not pymavlink
     rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
     gcs = [
         GcsEndpoint(UdpServerLink(url, args.sysid, 1, name, _addr(bind)), s.heartbeat_hz, rates)
@@ -310,7 +307,7 @@ def build(args: argparse.Namespace):
         truth_factory=truth_factory,
         sysid=args.sysid,
     )
-    _wire_servers(ap, params, controller.params if hasattr(controller, "params") else None)
+    _wire_servers(ap, params, controller.params)
     return ap, telemetry
 
 
@@ -328,16 +325,15 @@ def _wire_servers(ap, params, control_params) -> None:
         return ap.flight.armed and ap.flight.landed_state != LANDED_ON_GROUND
 
     def changed(new_ap, new_ctrl, name: str) -> None:
-        ap.params = new_ap
-        ap.flight.params = new_ap.flight
+        ap.apply_params(new_ap)
         if new_ctrl is not ap.controller.params or new_ap.controller.name != ap.controller_name:
             # A new controller with the new gains; its observers, network and auxiliary states
             # start again from zero (they converge within 1/L of a second, docs/parameters.md).
-            ap.controller = make_controller(new_ap.controller.name, params=new_ctrl)
-            ap.controller_name = new_ap.controller.name
+            ctrl = make_controller(new_ap.controller.name, params=new_ctrl)
+            ap.replace_controller(ctrl, new_ap.controller.name)
 
     store.on_change(changed)
-    ap.param_server = ParamServer(store, flying=flying)
+    ap.attach_params(ParamServer(store, flying=flying))
 
     def home():
         h = ap.home
@@ -347,13 +343,13 @@ def _wire_servers(ap, params, control_params) -> None:
 
         return GeoOrigin(h.lat_deg, h.lon_deg, h.alt_m)
 
-    ap.mission = MissionServer(
-        lambda: ap.params,
-        home=lambda: home() or ap.estimator.origin,
-        origin=lambda: ap.estimator.origin,
+    ap.attach_mission(
+        MissionServer(
+            lambda: ap.params,
+            home=lambda: home() or ap.estimator.origin,
+            origin=lambda: ap.estimator.origin,
+        )
     )
-    ap.flight.mission_progress = ap._on_mission_progress
-    ap.flight.on_landed = ap._on_landed
 
 
 def _addr(hostport: str) -> tuple[str, int] | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
+from autopilot.control.params import ControlParams
 from autopilot.types import ControlOutput, Reference, VehicleState
 
 
@@ -15,9 +16,21 @@ class Controller(Protocol):
     """
 
     name: str
+    params: ControlParams  # the gains it was built with (a PARAM_SET compares against them)
+
+    @property
+    def hover_thrust_n(self) -> float:
+        """m g of the nominal vehicle (N): the landing detector and the NaN fallback use it."""
+        ...
 
     def reset(self) -> None: ...
 
     def update(
         self, t_s: float, state: VehicleState, ref: Reference, dt_s: float
     ) -> ControlOutput: ...
+
+    def finish(self) -> None:
+        """Called after the inputs of the last `update()` are on the wire: advance internal
+        states there, out of the sensor-to-actuator path. A law with nothing to defer does
+        nothing."""
+        ...

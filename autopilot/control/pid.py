@@ -45,6 +45,9 @@ class PIDController:
         self._moment_sat = [False, False, False]
         self.att_ref.reset()
 
+    def finish(self) -> None:
+        """Nothing deferred (autopilot.control.base.Controller.finish)."""
+
     def update(self, t_s: float, state: VehicleState, ref: Reference, dt_s: float) -> ControlOutput:
         p = self.params
         g, lim, veh = p.pid, p.limits, p.vehicle

@@ -53,6 +53,9 @@ class SMCController:
     def reset(self) -> None:
         self.att_ref.reset()
 
+    def finish(self) -> None:
+        """Nothing deferred (autopilot.control.base.Controller.finish)."""
+
     def update(self, t_s: float, state: VehicleState, ref: Reference, dt_s: float) -> ControlOutput:
         p = self.params
         g, lim, veh = p.smc, p.limits, p.vehicle

@@ -28,6 +28,18 @@ class Link:
         self.bad_packets = 0
         self.received = 0
         self.last_rx_wall: float | None = None
+        # The same attributes as UdpServerLink's (autopilot.interfaces.PlantLink); pymavlink
+        # decodes every message here, so neither filter applies.
+        self.wanted: set[int] | None = None
+        self.fast: dict | None = None
+
+    def send_fast(self, codec, *wire_values) -> None:
+        """A quadsil.hilcodec message from its wire-order values, sent through pymavlink."""
+        self.mav.send(codec.cls(*codec.fields_from_wire(wire_values)))
+
+    def decode_latest(self, msgid: int) -> None:
+        """Nothing is filtered out here, so nothing is kept to decode later."""
+        return None
 
     def fileno(self) -> int:
         return self.conn.fd

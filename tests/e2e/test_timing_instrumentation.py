@@ -1,5 +1,5 @@
 """The autopilot's real-time timing figures against a synthetic clock, through the real
-`autopilot.cli.build()` and `Autopilot._on_sensor` (the sensor-driven loop): period error,
+`autopilot.cli.build()` and `Autopilot.on_sensor` (the sensor-driven loop): period error,
 sensor-to-actuator latency and deadline misses are exactly what the clock says.
 """
 
@@ -11,7 +11,7 @@ import types
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot import cli, core
+from autopilot import cli, loop
 from tests.conftest import free_udp_port
 
 RATE_HZ = 500.0
@@ -45,7 +45,7 @@ def autopilot_rt(monkeypatch):
     ap, _ = cli.build(args)
     clock = FakeClock()
     monkeypatch.setattr(
-        core, "time", types.SimpleNamespace(perf_counter=clock, monotonic=clock, sleep=None)
+        loop, "time", types.SimpleNamespace(perf_counter=clock, monotonic=clock, sleep=None)
     )
     yield ap, clock
     ap.close()
@@ -59,7 +59,7 @@ def test_deadline_misses_period_error_and_latency_follow_the_clock(autopilot_rt,
     late = [0.0, 0.0, 0.0003, 0.0, 1.5 * PERIOD_S, 0.0, 0.0, 0.99 * PERIOD_S, 0.0, 0.0]
     for k, lat in enumerate(late):
         clock.t = 100.0 + k * PERIOD_S + lat
-        ap._on_sensor(hil_sensor(k * 2000))
+        ap.on_sensor(hil_sensor(k * 2000))
     assert ap.counters.sensors == len(late)
     assert ap.counters.deadline_misses == 1
     t = ap.timing
@@ -88,29 +88,29 @@ def test_deadline_misses_period_error_and_latency_follow_the_clock(autopilot_rt,
 def test_a_silent_gap_is_one_miss_and_lockstep_counts_none(autopilot_rt):
     ap, clock = autopilot_rt
     clock.t = 100.0
-    ap._on_sensor(hil_sensor(0))
+    ap.on_sensor(hil_sensor(0))
     clock.t += 0.5  # the plant stalled half a second, then resumes with the next step
-    ap._on_sensor(hil_sensor(2000))
+    ap.on_sensor(hil_sensor(2000))
     assert ap.counters.deadline_misses == 1
     # A plant that skipped steps on time (its clock says 0.5 s passed too) is not late.
     clock.t += 0.5
-    ap._on_sensor(hil_sensor(2000 + 500_000))
+    ap.on_sensor(hil_sensor(2000 + 500_000))
     assert ap.counters.deadline_misses == 1
     # Lockstep: wall gaps are not deadlines (the plant waits for us).
     ap.lockstep = True
     clock.t += 5.0
-    ap._on_sensor(hil_sensor(2000 + 502_000))
+    ap.on_sensor(hil_sensor(2000 + 502_000))
     assert ap.counters.deadline_misses == 1
 
 
 def test_duplicate_sample_is_answered_without_counting(autopilot_rt):
     ap, clock = autopilot_rt
     clock.t = 100.0
-    ap._on_sensor(hil_sensor(0))
+    ap.on_sensor(hil_sensor(0))
     clock.t += 10 * PERIOD_S
-    ap._on_sensor(hil_sensor(0))  # re-sent: answered, not fused, no deadline bookkeeping
+    ap.on_sensor(hil_sensor(0))  # re-sent: answered, not fused, no deadline bookkeeping
     assert ap.counters.duplicate_sensors == 1
     assert ap.counters.deadline_misses == 0
     clock.t += PERIOD_S
-    ap._on_sensor(hil_sensor(2000))  # 11 periods after the first arrival, 1 of plant time
+    ap.on_sensor(hil_sensor(2000))  # 11 periods after the first arrival, 1 of plant time
     assert ap.counters.deadline_misses == 1

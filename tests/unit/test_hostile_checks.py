@@ -11,7 +11,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.core import interval_problem, trajectory_problem, trajectory_request
+from autopilot.command_checks import interval_problem, trajectory_problem, trajectory_request
 from autopilot.flight.offboard import ACC, POS, VEL, YAW_IGNORE, YAW_RATE_IGNORE, decode
 from autopilot.mavlink.udp_server import UdpServerLink
 from autopilot.trajectory import make_trajectory

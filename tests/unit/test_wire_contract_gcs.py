@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot import cli, core
+from autopilot import cli, command_checks, commands
 from quadsil import px4modes
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "wire-contract.md").read_text()
@@ -17,8 +17,8 @@ DOC = (Path(__file__).resolve().parents[2] / "docs" / "wire-contract.md").read_t
 def test_trajectory_ids_in_the_doc_are_the_autopilots() -> None:
     row = next(line for line in DOC.splitlines() if line.startswith("| 1 | trajectory id"))
     doc_ids = {int(i): n for i, n in re.findall(r"(\d) (paper|circle|helix|figure8|hover)", row)}
-    assert doc_ids == core.TRAJECTORY_IDS
-    assert core.MAV_CMD_USER_1 == 31010 and "MAV_CMD_USER_1 (31010)" in DOC
+    assert doc_ids == command_checks.TRAJECTORY_IDS
+    assert commands.MAV_CMD_USER_1 == 31010 and "MAV_CMD_USER_1 (31010)" in DOC
     assert px4modes.SUB_AUTO_TRAJECTORY == 32 and "sub mode 32" in DOC
 
 
@@ -41,7 +41,7 @@ def test_bind_ports_in_the_doc_are_the_cli_defaults() -> None:
     ],
 )
 def test_trajectory_request_decodes_the_params(p, name, kw) -> None:
-    assert core.trajectory_request([*p, math.nan, math.nan, math.nan]) == (name, kw)
+    assert command_checks.trajectory_request([*p, math.nan, math.nan, math.nan]) == (name, kw)
 
 
 @pytest.mark.parametrize(
@@ -51,4 +51,4 @@ def test_trajectory_request_decodes_the_params(p, name, kw) -> None:
 )  # fmt: skip
 def test_trajectory_request_refuses_bad_params(p) -> None:
     with pytest.raises(ValueError):
-        core.trajectory_request([*p, math.nan, math.nan, math.nan])
+        command_checks.trajectory_request([*p, math.nan, math.nan, math.nan])

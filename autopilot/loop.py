@@ -1,0 +1,461 @@
+"""The autopilot process's loop: sensor in -> estimate -> flight logic -> control -> actuators.
+
+One thread, one `select()` over the plant, GCS and API sockets. The loop is driven by the
+plant's sensor stream, as PX4's is: each HIL_SENSOR is fused on arrival; when the autopilot
+clock reaches the next control tick (fixed rate, default 500 Hz) the flight logic and the
+controller run; every HIL_SENSOR is answered by exactly one HIL_ACTUATOR_CONTROLS carrying its
+time_usec (re-sending the held controls between ticks). In lockstep the autopilot clock is the
+plant's time_usec; in real time it is this process's monotonic clock, with deadline accounting
+(an expected sensor sample that has not arrived one period late counts as a missed deadline).
+Ground-station traffic (heartbeats, streams, commands) lives on the wall clock.
+
+`on_sensor` is the tick, in one place: `_control_tick` (before the send: estimate, flight
+logic, controller), `_send_controls`, then `_after_tick` (everything else). The parts:
+failsafe monitors (autopilot.failsafes), command handlers (autopilot.commands), GCS message
+routing and offboard setpoints (autopilot.gcs_router), mission glue (autopilot.mission_glue).
+docs/architecture.md says where a new feature goes.
+
+Over 400 lines on purpose: the loop, the tick and the state they share are one unit, and what
+runs before the send and what after must stay readable in one place; every other
+responsibility is its own module.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from autopilot import failsafes
+from autopilot.commands import CommandService
+from autopilot.counters import Counters
+from autopilot.estimation.base import EstimatorHealth
+from autopilot.failsafes import Action
+from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, Event, FlightLogic
+from autopilot.gcs_router import GcsRouter, SetpointIntake
+from autopilot.interfaces import Controller, Estimator, PlantLink, TelemetrySink, Timing
+from autopilot.mavlink import plant_codec, streams
+from autopilot.mavlink.gcs import GcsEndpoint, Identity
+from autopilot.mavlink.mission_server import MissionServer
+from autopilot.mavlink.params_server import ParamServer
+from autopilot.mission_glue import MissionGlue
+from autopilot.params import AutopilotParams
+from autopilot.publisher import Publisher, Truth
+from autopilot.types import ControlOutput, Inputs, Reference, VehicleState
+from quadsil import frames, hilcodec
+
+# What we really support (AUTOPILOT_VERSION.capabilities).
+CAPABILITIES = (
+    2  # PARAM_FLOAT
+    | 4  # MISSION_INT
+    | 8  # COMMAND_INT
+    | 128  # SET_POSITION_TARGET_LOCAL_NED
+    | 16  # PARAM_ENCODE_BYTEWISE (ints carried bytewise in PARAM_VALUE, as PX4)
+    | 8192  # MAVLINK2
+)
+HIL_SENSOR_RESET = 1 << 31
+# Plant messages the loop itself needs decoded (HEARTBEAT, HIL_SENSOR, HIL_GPS for the GPS
+# streams); each estimator adds its `consumes`; the link skips the rest undecoded.
+PLANT_MESSAGES = frozenset({0, 107, 113})
+HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
+MAV_TYPE_GCS = 6
+
+ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass
+class Autopilot:
+    params: AutopilotParams
+    estimator: Estimator
+    controller: Controller
+    flight: FlightLogic
+    plant: PlantLink
+    gcs: list[GcsEndpoint]
+    lockstep: bool = True
+    telemetry: TelemetrySink | None = None
+    timing: Timing | None = None
+    # Ground truth for telemetry only: a "truth" estimator built, once the flight estimator
+    # has fixed its local origin, with that same origin, so the two compare in one frame.
+    truth_factory: Callable[[Any], Estimator] | None = None
+    counters: Counters = field(default_factory=Counters)
+    controller_name: str = ""
+    spin_s: float = 0.0  # lockstep: poll for the plant's next step this long before sleeping
+    sysid: int = 1
+    home: streams.Home | None = None
+    mission: MissionServer | None = None  # attach_mission()
+    param_server: ParamServer | None = None  # attach_params()
+    last_gcs_heartbeat_wall: float | None = None
+    # the parts (built in __post_init__)
+    router: GcsRouter = field(init=False)
+    commands: CommandService = field(init=False)
+    setpoints: SetpointIntake = field(init=False)
+    monitors: failsafes.Monitors = field(default_factory=failsafes.Monitors)
+    _glue: MissionGlue | None = None
+    # the loop's own state
+    truth: Truth = field(init=False)
+    _publisher: Publisher | None = field(init=False)
+    _t_s: float = 0.0
+    _last_sensor_usec: int = -1
+    _next_tick_s: float = 0.0
+    _last_sensor_wall: float | None = None
+    _last_sensor_rx: float = 0.0  # perf_counter at the last HIL_SENSOR (deadline accounting)
+    _u_applied: Inputs = ZERO_U
+    _motors_on: bool = False
+    _last_out: ControlOutput | None = None
+    _boot_wall: float = field(default_factory=time.monotonic)
+    _autostarted: bool = False
+    _plant_heard: bool = False
+    _next_plant_hb: float = 0.0
+    _stop: bool = False
+    _next_housekeeping: float = 0.0
+    _health: EstimatorHealth | None = None
+    _reference: Reference | None = None
+    _last_gps: Any = None
+
+    def __post_init__(self) -> None:
+        self.truth = Truth(self.truth_factory)
+        tm = self.telemetry
+        self._publisher = Publisher(tm, self.timing, self.lockstep) if tm is not None else None
+        self.commands = CommandService(self, self.sysid, self.counters)
+        self.setpoints = SetpointIntake(
+            self.sysid, self.counters, self.estimator.state, self.flight.offboard_setpoint
+        )
+        r = self.router = GcsRouter()
+        r.on("COMMAND_LONG", self.commands.handle)
+        r.on("COMMAND_INT", self.commands.handle)
+        r.on("SET_POSITION_TARGET_LOCAL_NED", self.setpoints.on_local_ned)
+        r.on("SET_POSITION_TARGET_GLOBAL_INT", self.setpoints.on_global_int)
+        r.on("HEARTBEAT", self._on_gcs_heartbeat)
+
+    # --- wiring (autopilot/cli.py) ---------------------------------------------------------
+    def attach_params(self, server: ParamServer) -> None:
+        """Serve PARAM_* with `server` (its store's on_change calls `apply_params`)."""
+        self.param_server = server
+        self.router.on_prefix("PARAM_", lambda ep, msg, now: server.handle(msg, ep))
+        self.router.add(server)
+
+    def attach_mission(self, server: MissionServer) -> None:
+        """Serve MISSION_* with `server` and fly its missions (AUTO.MISSION)."""
+        self.mission = server
+        glue = self._glue = MissionGlue(
+            server, lambda: self.params, lambda: self.flight.reference, self.gcs, self.flight.events
+        )
+        self.flight.mission_progress = glue.on_progress
+        self.flight.on_landed = glue.on_landed
+        self.router.on_prefix("MISSION_", lambda ep, msg, now: server.handle(msg, ep, now))
+        self.router.add(server)
+
+    def apply_params(self, params: AutopilotParams) -> None:
+        """New parameters (a PARAM_SET): in force from the next housekeeping pass or tick."""
+        self.params = params
+        self.flight.params = params.flight
+
+    def replace_controller(self, controller: Controller, name: str) -> None:
+        """Fly with `controller` from the next tick (new gains or another law)."""
+        self.controller, self.controller_name = controller, name
+
+    # --- clock ------------------------------------------------------------------------------
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.params.loop.rate_hz
+
+    def time_boot_ms(self) -> int:
+        return int(self._t_s * 1000.0) & 0xFFFFFFFF
+
+    @property
+    def u_applied(self) -> Inputs:
+        """The inputs last sent (u1 N, u2..u4 N m)."""
+        return self._u_applied
+
+    @property
+    def failsafe(self) -> str | None:
+        """The active failsafe, for zenoh `status` (None: none)."""
+        return self.monitors.active
+
+    # --- the loop ---------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self, duration_wall_s: float | None = None) -> None:
+        links = [self.plant, *(g.link for g in self.gcs)]
+        fds = [lk.fileno() for lk in links]
+        by_fd = dict(zip(fds, links, strict=True))
+        endpoint = {id(g.link): g for g in self.gcs}
+        end = None if duration_wall_s is None else time.monotonic() + duration_wall_s
+        # Lockstep spin (`spin_s` > 0): after answering the plant, poll (select with no
+        # timeout) instead of sleeping until its next step arrives or the window closes.
+        spin_s = self.spin_s if self.lockstep else 0.0
+        spin_until = 0.0
+        while not self._stop:
+            now = time.monotonic()
+            if end is not None and now >= end:
+                break
+            self._housekeeping(now)
+            timeout = 0.0 if spin_s and time.perf_counter() < spin_until else 0.02
+            try:
+                ready, _, _ = select.select(fds, [], [], timeout)
+            except InterruptedError:
+                continue
+            for fd in ready:
+                link = by_fd[fd]
+                for msg in link.recv_all():
+                    if link is self.plant:
+                        self.on_plant_message(msg)
+                    else:
+                        self.on_gcs_message(endpoint[id(link)], msg)
+                if spin_s and link is self.plant:
+                    spin_until = time.perf_counter() + spin_s
+
+    def _housekeeping(self, now_wall: float) -> None:
+        """The wall-clock side, at most every HOUSEKEEPING_S: plant hello, GCS streams, the
+        services' ticks, the wall-clock failsafes."""
+        if now_wall < self._next_housekeeping:
+            return
+        self._next_housekeeping = now_wall + HOUSEKEEPING_S
+        # Until the plant has answered, and again when it has gone quiet (a restarted plant
+        # waits for its peer to speak first), tell it where we are.
+        quiet = self._last_sensor_wall is not None and now_wall - self._last_sensor_wall > 1.0
+        if (not self._plant_heard or quiet) and now_wall >= self._next_plant_hb:
+            self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
+            self._next_plant_hb = now_wall + 0.5
+        if not self.lockstep:
+            self._t_s = now_wall - self._boot_wall
+        if self.gcs:
+            ident, snap = self.identity(), self.snapshot()
+            for g in self.gcs:
+                g.streams(now_wall, ident, snap)
+        self.router.tick(now_wall)
+        fl, fs, m = self.flight, self.params.failsafe, self.monitors
+        last_sp = self.setpoints.last_setpoint_s
+        self._act(m.offboard.update(now_wall, last_sp, fl.mode, fl.armed, fs))
+        self._act(m.gcs_link.update(now_wall, self.last_gcs_heartbeat_wall, self._flying(), fs))
+        self._flush_events()
+        self._act(m.sensors.update(now_wall, self._last_sensor_wall, fl.armed, self.lockstep,
+                                   self.params.loop.sensor_timeout_s))  # fmt: skip
+
+    def _act(self, action: Action | None) -> None:
+        if action is None:
+            return
+        if action.text:
+            self.flight.events.append(Event(action.severity, action.text))
+        home = self.home.position_m[:2] if self.home is not None else (0.0, 0.0)
+        failsafes.apply(action, self.flight, home)
+
+    def _flying(self) -> bool:
+        return self.flight.armed and self.flight.landed_state != LANDED_ON_GROUND
+
+    def identity(self) -> Identity:
+        return Identity(armed=self.flight.armed, mode=self.flight.mode)
+
+    # --- plant side: the tick ---------------------------------------------------------------
+    def on_plant_message(self, msg: Any) -> None:
+        self._plant_heard = True
+        kind = msg.get_type()
+        if kind == "HIL_SENSOR":
+            self.on_sensor(msg)
+        elif kind == "HIL_GPS":
+            self._last_gps = g = plant_codec.gps_from_hil_gps(msg)
+            self.estimator.on_gps(g)
+        elif kind == "HIL_STATE_QUATERNION":
+            m = plant_codec.state_from_hil_state_quaternion(msg)
+            self.estimator.on_state_quaternion(m)
+            self.truth.on_state_quaternion(m, self.estimator.origin)
+        elif kind == "ODOMETRY":
+            self.estimator.on_odometry(plant_codec.odometry_from_msg(msg))
+
+    def on_sensor(self, msg: Any) -> None:
+        """One HIL_SENSOR: fuse it, run the control tick if one is due, answer, then the rest."""
+        t_rx = time.perf_counter()
+        usec = int(msg.time_usec)
+        if usec == self._last_sensor_usec:
+            # The plant re-sent a step (our answer was lost): answer again, fuse nothing.
+            self.counters.duplicate_sensors += 1
+            self._send_controls(usec)
+            return
+        if usec < self._last_sensor_usec or (
+            msg.fields_updated & HIL_SENSOR_RESET and self._last_sensor_usec >= 0
+        ):
+            self._on_time_jump(usec)
+        elif not self.lockstep and self._last_sensor_usec >= 0:
+            # Real time: a sample arriving more than one control period later than the plant's
+            # own clock says it should, after the previous one, is a missed deadline.
+            late_s = (t_rx - self._last_sensor_rx) - (usec - self._last_sensor_usec) * 1e-6
+            if late_s > self.period_s:
+                self.counters.deadline_misses += 1
+        self._last_sensor_rx = t_rx
+        self._last_sensor_usec = usec
+        self._last_sensor_wall = time.monotonic()
+        self.counters.sensors += 1
+        if self.lockstep:
+            self._t_s = usec * 1e-6
+        t_est0 = time.perf_counter()
+        self.estimator.on_imu(plant_codec.imu_from_hil_sensor(msg))
+        est_us = (time.perf_counter() - t_est0) * 1e6
+        t = usec * 1e-6
+        tick = t + 1e-9 >= self._next_tick_s
+        if tick:
+            # --- before the send: only what the inputs depend on ---
+            state, out = self._control_tick(t)
+            self._next_tick_s = max(self._next_tick_s + self.period_s, t + 0.5 * self.period_s)
+        self._send_controls(usec)
+        s2a_us = (time.perf_counter() - t_rx) * 1e6
+        # --- after the send: in lockstep the plant integrates meanwhile. Decisions taken here
+        # take effect from the next tick (2 ms at 500 Hz).
+        if tick:
+            self._after_tick(t, state, out, est_us, t_rx)
+        if self.timing is not None:
+            self.timing.add("sensor_to_actuator_us", s2a_us)
+
+    def _on_time_jump(self, usec: int) -> None:
+        self.counters.time_jumps += 1
+        was_flying = self.flight.armed
+        self.estimator.reset()
+        self.controller.reset()
+        self.truth.reset()
+        self._next_tick_s = usec * 1e-6
+        if was_flying:
+            self.flight.disarm(force=True)
+            self.flight.events.append(Event(2, "Failsafe: plant time jumped, disarmed"))
+
+    def _control_tick(self, t: float) -> tuple[VehicleState, Any]:
+        """The control path, before the inputs are sent: estimate, flight logic, controller."""
+        self.counters.control_ticks += 1
+        state: VehicleState = self.estimator.state()
+        out = self.flight.update(t, state, self._u_applied[0])
+        if out.reset_controller:
+            self.controller.reset()
+        if not out.motors_on:
+            self._motors_on = False
+            self._u_applied = ZERO_U
+            self._last_out = None
+        else:
+            t0 = time.perf_counter()
+            co = self.controller.update(t, state, out.reference, self.period_s)
+            if self.timing is not None:
+                self.timing.add("controller_us", (time.perf_counter() - t0) * 1e6)
+            u = co.u_applied
+            if not all(math.isfinite(v) for v in u):
+                # Never send a NaN to the actuators: hover thrust level, no moments, and land.
+                self.counters.nonfinite_outputs += 1
+                self.controller.reset()
+                u = (self.flight.hover_thrust_n, 0.0, 0.0, 0.0)
+                self.flight.failsafe_land("controller output not finite")
+            self._motors_on = True
+            self._u_applied = u
+            self._last_out = co
+        self._reference = out.reference if out.motors_on else None
+        return state, out
+
+    def _send_controls(self, usec: int) -> None:
+        controls, mode, flags = plant_codec.actuator_fields(
+            self._u_applied, self.flight.armed and self._motors_on, self.lockstep
+        )
+        # wire order: time_usec, flags, controls[16], mode
+        self.plant.send_fast(hilcodec.HIL_ACTUATOR_CONTROLS, usec, flags, *controls, mode)
+
+    def _after_tick(self, t: float, state: VehicleState, out, est_us: float, t_rx: float) -> None:
+        """After the send: the controller's state advance, the tick's failsafes (estimator
+        health, geofence), mission progress, home, autostart, telemetry (as PX4's commander
+        and loggers run beside the rate controller, not in its path)."""
+        self.controller.finish()
+        if self.timing is not None:
+            self.timing.add("estimator_us", est_us)
+            self.timing.tick(t if self.lockstep else t_rx)
+        health = self._health = self.estimator.health()
+        self._act(failsafes.estimator_action(health.valid, health.reason, self.flight.armed))
+        home = self.home.position_m if self.home is not None else (0.0, 0.0, 0.0)
+        gf = self.params.geofence
+        self._act(self.monitors.geofence.update(state.position_m, home, self._flying(), gf))
+        if self._glue is not None:
+            self._glue.after_tick(state.position_m, self.flight.mode)
+        if self.home is None and health.valid and not self.flight.armed:
+            self.set_home()  # PX4: home is the first valid global position, reset at arming
+        self._maybe_autostart(health.valid)
+        if self._publisher is not None:
+            self._publisher.tick(
+                t, state, out, self._last_out, health, self.failsafe, self.flight.armed,
+                self.estimator.name, self.controller_name, self._truth_state,
+            )  # fmt: skip
+
+    def _maybe_autostart(self, est_ok: bool) -> None:
+        name = self.params.flight.autostart_trajectory
+        if not name or self._autostarted or not est_ok:
+            return
+        self._autostarted = True
+        self.flight.arm(True, force=True)
+        self.flight.landed_state = LANDED_IN_AIR
+        ok, why = self.flight.start_trajectory(name, absolute=True)
+        if not ok:
+            self.flight.events.append(Event(3, f"Autostart failed: {why}"))
+
+    def _truth_state(self) -> VehicleState | None:
+        return self.truth.state(self.plant, self.estimator.origin)
+
+    def close(self) -> None:
+        if self.telemetry is not None:
+            self.telemetry.close()
+        for lk in (self.plant, *(g.link for g in self.gcs)):
+            lk.close()
+
+    # --- ground-station side ----------------------------------------------------------------
+    def on_gcs_message(self, ep: GcsEndpoint, msg: Any) -> None:
+        self.router.route(ep, msg, time.monotonic())
+        self._flush_events()
+
+    def _on_gcs_heartbeat(self, ep: GcsEndpoint, msg: Any, now_wall: float) -> None:
+        if msg.type == MAV_TYPE_GCS:
+            self.last_gcs_heartbeat_wall = now_wall
+
+    def snapshot(self) -> streams.Snapshot:
+        health = self._health
+        return streams.Snapshot(
+            time_boot_ms=self.time_boot_ms(),
+            time_usec=int(self._t_s * 1e6),
+            armed=self.flight.armed,
+            mode=self.flight.mode,
+            landed_state=self.flight.landed_state,
+            state=self.estimator.state(),
+            estimate_ok=health.valid if health is not None else False,
+            origin=self.estimator.origin,
+            home=self.home,
+            reference=self._reference,
+            gps=self._last_gps,
+            mission_seq=self.mission.current_seq if self.mission is not None else 0,
+            mission_total=self.mission.count if self.mission is not None else 0,
+            traj_progress=self.flight.trajectory_progress(),
+            sensors_ok=self._last_sensor_wall is not None,
+            capabilities=CAPABILITIES,
+        )
+
+    # --- what command handlers see (autopilot.commands.Vehicle) -----------------------------
+    def estimate_ok(self) -> bool:
+        return self._health is not None and self._health.valid
+
+    def offboard_alive(self) -> bool:
+        return self.setpoints.alive(time.monotonic())
+
+    def mission_factory(self) -> Callable[[], Any] | None:
+        return self._glue.factory() if self._glue is not None else None
+
+    def set_home(self) -> None:
+        origin = self.estimator.origin
+        st = self.estimator.state()
+        if origin is None:
+            return
+        n, e, d = frames.enu_to_ned(st.position_m)
+        lat, lon, alt = origin.ned_to_geodetic(n, e, d)
+        self.home = streams.Home(st.position_m, st.euler_rad[2], lat, lon, alt)
+
+    def inside_fence(self, p_enu: tuple[float, float, float]) -> bool:
+        home = self.home.position_m if self.home is not None else (0.0, 0.0, 0.0)
+        return failsafes.inside_fence(p_enu, home, self.params.geofence)
+
+    def _flush_events(self) -> None:
+        ev = self.flight.events
+        while ev:
+            e = ev.pop(0)
+            for g in self.gcs:
+                g.statustext(e.severity, e.text)
