@@ -55,7 +55,12 @@ class Identity:
 
 
 class Rate:
-    """A wall-clock rate; due() says whether to send now (never bursts to catch up)."""
+    """A wall-clock rate; due() says whether to send now (never bursts to catch up).
+
+    Due times lie on the grid of multiples of the period (of the clock's zero), so streams
+    whose periods divide one another fall due in the same pass and are built from the same
+    snapshot (one time_boot_ms), however late a pass runs: a client can pair ATTITUDE with
+    ATTITUDE_QUATERNION, as it can with PX4's."""
 
     def __init__(self, hz: float) -> None:
         self.set(hz)
@@ -65,9 +70,10 @@ class Rate:
         self.next = 0.0
 
     def due(self, now: float) -> bool:
-        if now < self.next:
+        if now < self.next or math.isinf(self.period):  # not yet, or off
             return False
-        self.next = max(self.next + self.period, now) if self.next else now + self.period
+        # the next grid point after now (1 ns of slack against float rounding at a boundary)
+        self.next = (math.floor(now / self.period + 1e-9) + 1) * self.period
         return True
 
 

@@ -75,7 +75,7 @@ def _fly(gcs: Gcs, z: StateSubscriber, ap: Proc, plant: Proc) -> None:
         ack = gcs.command(MAV_CMD_COMPONENT_ARM_DISARM, 1)
         return ack.result == 0
 
-    wait_for(try_arm, 30, "arming accepted", poll=0.2)
+    wait_for(try_arm, 90, "arming accepted", poll=0.2)  # the estimator's (simulated) time
     # Home is where the vehicle armed (PX4): altitudes are relative to it.
     gcs.command(MAV_CMD_REQUEST_MESSAGE, 242)
     home = gcs.recv("HOME_POSITION", 5)
@@ -86,13 +86,17 @@ def _fly(gcs: Gcs, z: StateSubscriber, ap: Proc, plant: Proc) -> None:
 
     # The hold starts 1 s (simulated) after the reference has arrived at 2 m above home at
     # rest (POSITION_TARGET_LOCAL_NED is the reference the controller is given).
+    # Simulated time decides; the wall clock only catches a simulation that stands still
+    # (a loaded machine slows lockstep down, it does not stop it).
     hold: list[tuple[float, float]] = []
     t_hold0 = None
-    end = time.monotonic() + 120
-    while time.monotonic() < end:
+    t_last, moved_wall = -1.0, time.monotonic()
+    while time.monotonic() - moved_wall < 30.0:
         m = gcs.recv(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], 5)
         assert m is not None, "telemetry stopped\n" + ap.output
         t = m.time_boot_ms / 1000.0
+        if t > t_last:
+            t_last, moved_wall = t, time.monotonic()
         if m.get_type() == "POSITION_TARGET_LOCAL_NED":
             arrived = abs(m.z - (home.z - 2.0)) < 1e-3 and abs(m.vz) < 1e-3
             if t_hold0 is None and arrived:
@@ -133,4 +137,4 @@ def _fly(gcs: Gcs, z: StateSubscriber, ap: Proc, plant: Proc) -> None:
         m = gcs.recv("HEARTBEAT", 2)
         return m is not None and not (m.base_mode & ARMED)
 
-    wait_for(disarmed, 60, "disarm after landing", poll=0.0)
+    wait_for(disarmed, 200, "disarm after landing", poll=0.0)  # ~6 s simulated; a slow lockstep

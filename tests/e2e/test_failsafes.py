@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from tests.e2e.test_protocol_support import ARMED_FLAG, Station, takeoff, vehicle
+from tests.support.protocol import ARMED_FLAG, Station, takeoff, vehicle
 
 pytestmark = pytest.mark.e2e
 
@@ -96,6 +96,7 @@ def test_geofence_breach_holds_and_returns_inside(tmp_path) -> None:
             c = st.cursor()
             st.wait_text("Geofence breached", c, 30)
             st.wait("HEARTBEAT", lambda m: m.custom_mode == LOITER, 3, c)
+            c = st.cursor()  # from the breach on: before it, it also hovered inside, at home
         finally:
             stop.set()
             t.join(2)

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.test_protocol_support import ARMED_FLAG, Station, takeoff, vehicle
 from tests.support.procs import ROOT, Proc, mavutil, wait_for
+from tests.support.protocol import ARMED_FLAG, Station, takeoff, vehicle
 
 pytestmark = pytest.mark.e2e
 

@@ -25,9 +25,9 @@ import pytest
 from groundstation import plot, record
 from simplant.hil import LOG_COLUMNS, LOG_FLUSH_S
 from tests.conftest import free_tcp_port, free_udp_port
-from tests.e2e.test_protocol_support import Station, takeoff
 from tests.support.params import write_params
 from tests.support.procs import Proc, mavutil, running, wait_for
+from tests.support.protocol import Station, takeoff
 
 pytestmark = pytest.mark.e2e
 LOW = {"flight": {"takeoff_alt_m": 1.0}}

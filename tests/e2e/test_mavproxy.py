@@ -20,8 +20,8 @@ import pytest
 
 from quadsil import px4modes
 from tests.conftest import free_udp_port
-from tests.e2e.test_protocol_support import ARMED_FLAG, IN_AIR, Station, vehicle
 from tests.support.procs import Proc, wait_for
+from tests.support.protocol import ARMED_FLAG, IN_AIR, Station, vehicle
 
 pytestmark = pytest.mark.e2e
 

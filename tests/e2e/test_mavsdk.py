@@ -16,8 +16,8 @@ import pytest
 
 from quadsil import px4modes
 from tests.conftest import free_udp_port
-from tests.e2e.test_protocol_support import ARMED_FLAG, LANDING, ON_GROUND, Station, vehicle
 from tests.support.procs import wait_for
+from tests.support.protocol import ARMED_FLAG, LANDING, ON_GROUND, Station, vehicle
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
 from mavsdk.plugins.action import Action  # noqa: E402

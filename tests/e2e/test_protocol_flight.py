@@ -15,7 +15,7 @@ import pytest
 
 from quadsil import px4modes
 from quadsil.frames import GeoOrigin
-from tests.e2e.test_protocol_support import (
+from tests.support.protocol import (
     ACCEPTED,
     ARMED_FLAG,
     IN_AIR,
@@ -47,6 +47,13 @@ def _pairs(st: Station, c: int, a: str, b: str) -> list[tuple]:
     """Messages of kinds a and b built from the same snapshot (equal time_boot_ms)."""
     bs = {m.time_boot_ms: m for m in st.since(c, b)}
     return [(m, bs[m.time_boot_ms]) for m in st.since(c, a) if m.time_boot_ms in bs]
+
+
+def _wait_pairs(st: Station, c: int, a: str, b: str, n: int = 3) -> list[tuple]:
+    """At least n pairs (a, b) from one snapshot: a condition, not a wall-clock window (the
+    streams' due times share one grid, so each `a` has its `b` when b's rate divides a's)."""
+    st.until(lambda: len(_pairs(st, c, a, b)) >= n, 30.0, f"{n} {a}/{b} pairs")
+    return _pairs(st, c, a, b)
 
 
 def _landed_states(st: Station, c: int) -> list[int]:
@@ -93,10 +100,8 @@ def test_flight_fields_offboard_and_stale_stream(tmp_path) -> None:
 
 def _check_global_vs_local(st: Station, gh: GeoOrigin, home) -> None:
     c = st.cursor()
-    time.sleep(2.5)
-    # Only messages due in the same pass share a snapshot (a time_boot_ms): a few of them.
-    pairs = _pairs(st, c, "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
-    assert len(pairs) >= 3, len(pairs)
+    # Only messages due in the same pass share a snapshot (a time_boot_ms).
+    pairs = _wait_pairs(st, c, "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
     for g, loc in pairs:
         n, e, d = gh.geodetic_to_ned(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
         # degE7 quantisation is 1.1 cm north, 0.75 cm east; mm in altitude.
@@ -113,9 +118,7 @@ def _check_global_vs_local(st: Station, gh: GeoOrigin, home) -> None:
 
 def _check_attitude_vs_quaternion(st: Station) -> None:
     c = st.cursor()
-    time.sleep(2.5)
-    pairs = _pairs(st, c, "ATTITUDE_QUATERNION", "ATTITUDE")
-    assert len(pairs) >= 3, len(pairs)
+    pairs = _wait_pairs(st, c, "ATTITUDE_QUATERNION", "ATTITUDE")
     for q, a in pairs:
         assert abs(math.hypot(q.q1, q.q2, q.q3, q.q4) - 1.0) < 1e-5
         r, p, y = quat_to_euler((q.q1, q.q2, q.q3, q.q4))
@@ -129,9 +132,7 @@ def _check_attitude_vs_quaternion(st: Station) -> None:
 
 def _check_position_target(st: Station, home, alt: float) -> None:
     c = st.cursor()
-    time.sleep(1.0)
-    pairs = _pairs(st, c, "POSITION_TARGET_LOCAL_NED", "LOCAL_POSITION_NED")
-    assert pairs
+    pairs = _wait_pairs(st, c, "POSITION_TARGET_LOCAL_NED", "LOCAL_POSITION_NED", 1)
     for t, loc in pairs:
         assert t.coordinate_frame == 1  # MAV_FRAME_LOCAL_NED
         assert abs(t.z - (home.z - alt)) < 1e-3 and abs(t.vz) < 1e-3  # holding at alt

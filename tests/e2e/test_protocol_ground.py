@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadsil import px4modes
-from tests.e2e.test_protocol_support import (
+from tests.support.protocol import (
     ACCEPTED,
     ARM_DISARM,
     ARMED_FLAG,

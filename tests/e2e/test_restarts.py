@@ -8,8 +8,8 @@ import signal
 import pytest
 
 from tests.conftest import free_udp_port
-from tests.e2e.test_protocol_support import ARMED_FLAG, Station, takeoff, write_params
 from tests.support.procs import Proc, running, wait_for
+from tests.support.protocol import ARMED_FLAG, Station, takeoff, write_params
 
 pytestmark = pytest.mark.e2e
 LOW = {"flight": {"takeoff_alt_m": 1.0}}

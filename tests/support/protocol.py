@@ -16,9 +16,10 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from quadsil import px4modes
 from tests.conftest import free_udp_port
 from tests.support.params import write_params
-from tests.support.procs import Proc, mavutil, wait_for
+from tests.support.procs import Proc, mavutil
 
 # MAV_CMD
 NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT = 21, 22, 16
@@ -28,7 +29,10 @@ USER_1 = 31010
 # MAV_LANDED_STATE
 ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
 ARMED_FLAG, CUSTOM_MODE_FLAG = 128, 1
+LOITER_MODE = px4modes.lookup("AUTO.LOITER").custom_mode
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
+# Station.wait gives up when simulated time stood still this long (wall seconds).
+STALL_S = 10.0
 
 
 class Station:
@@ -46,6 +50,11 @@ class Station:
         self.mav = self.conn.mav
         self.target = 1
         self.log: list[tuple[float, object]] = []
+        # Simulated time heard (s): the sum of the forward steps of time_boot_ms (a plant
+        # restart's jump back adds nothing), and when it last moved (wall clock).
+        self.sim_s = 0.0
+        self.sim_moved_wall = time.monotonic()
+        self._last_ms: int | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._rx, daemon=True)
@@ -59,8 +68,15 @@ class Station:
                 continue
             if m is None or m.get_type() == "BAD_DATA":
                 continue
+            now = time.monotonic()
+            ms = getattr(m, "time_boot_ms", None)
             with self._lock:
-                self.log.append((time.monotonic(), m))
+                if ms is not None:
+                    if self._last_ms is not None and ms > self._last_ms:
+                        self.sim_s += (ms - self._last_ms) * 1e-3
+                        self.sim_moved_wall = now
+                    self._last_ms = ms
+                self.log.append((now, m))
 
     def close(self) -> None:
         self._stop.set()
@@ -90,20 +106,36 @@ class Station:
         timeout: float = 10.0,
         cursor: int | None = None,
     ):
-        """The first `kind` message after `cursor` (default: now) satisfying `pred`."""
-        start = self.cursor() if cursor is None else cursor
-        seen = start
-        end = time.monotonic() + timeout
-        while True:
+        """The first `kind` message after `cursor` (default: now) satisfying `pred`, within
+        `timeout` (see `until`)."""
+        kinds = (kind,) if isinstance(kind, str) else kind
+        seen = self.cursor() if cursor is None else cursor
+
+        def found():
+            nonlocal seen
             with self._lock:
                 new = self.log[seen:]
-            for _, m in new:
-                seen += 1
-                if m.get_type() in ((kind,) if isinstance(kind, str) else kind) and pred(m):
-                    return m
-            if time.monotonic() >= end:
-                raise TimeoutError(f"no {kind} matching within {timeout:g} s")
-            time.sleep(0.01)
+            seen += len(new)
+            return next((m for _, m in new if m.get_type() in kinds and pred(m)), None)
+
+        return self.until(found, timeout, f"{kind} matching")
+
+    def until(self, cond: Callable[[], object], timeout: float, what: str, poll: float = 0.01):
+        """cond()'s first true value. `timeout` is in seconds of wall time *and* of simulated
+        time: it runs out when both have passed (a loaded machine slows the lockstep
+        simulation, a fast one outruns the wall clock; neither is the vehicle's fault), or
+        when the simulation stood still for STALL_S of wall time (a dead plant or autopilot).
+        Always bounded: the per-test timeout (pyproject.toml) is the last word."""
+        end = time.monotonic() + timeout
+        sim_end = self.sim_s + timeout
+        while True:
+            v = cond()
+            if v:
+                return v
+            now = time.monotonic()
+            if now >= end and (self.sim_s >= sim_end or now - self.sim_moved_wall > STALL_S):
+                raise TimeoutError(f"no {what} within {timeout:g} s (wall and simulated)")
+            time.sleep(poll)
 
     def latest(self, kind: str, timeout: float = 5.0):
         return self.wait(kind, timeout=timeout)
@@ -151,7 +183,7 @@ class Station:
         def try_arm() -> bool:
             return self.command(ARM_DISARM, 1).result == ACCEPTED
 
-        wait_for(try_arm, timeout, "arming accepted", poll=0.3)
+        self.until(try_arm, timeout, "arming accepted", poll=0.3)
 
     def param_set(self, name: str, value: float, timeout: float = 5.0):
         c = self.cursor()
@@ -257,6 +289,8 @@ def takeoff(st: Station, alt_above_home_m: float = 2.0, timeout: float = 40.0):
     st.wait("POSITION_TARGET_LOCAL_NED", lambda m: abs(m.z - z) < 1e-3 and abs(m.vz) < 1e-3,
             timeout)  # fmt: skip
     st.wait("LOCAL_POSITION_NED", lambda m: abs(m.z - z) < 0.1, timeout)
+    # ... and the mode says so (AUTO.TAKEOFF -> AUTO.LOITER), as a test's "before" must see.
+    st.wait("HEARTBEAT", lambda m: m.custom_mode == LOITER_MODE, timeout)
     return home
 
 
