@@ -60,6 +60,12 @@ class Vehicle(Protocol):
 
     def estimate_ok(self) -> bool: ...
 
+    def estimate_reason(self) -> str: ...
+
+    def time_boot_ms(self) -> int: ...
+
+    def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool: ...
+
     def set_home(self) -> None: ...
 
     def snapshot(self) -> streams.Snapshot: ...
@@ -82,7 +88,7 @@ def _result(ok_why: tuple[bool, str]) -> tuple[int, str]:
 def cmd_arm(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
     force = math.isfinite(p[1]) and int(p[1]) == ARM_FORCE_MAGIC
     if p[0] == 1.0:
-        ok, why = v.flight.arm(v.estimate_ok(), force)
+        ok, why = v.flight.arm(v.estimate_ok(), force, estimate_reason=v.estimate_reason())
         if ok:
             v.set_home()
         return _result((ok, why))
@@ -186,6 +192,8 @@ def cmd_message_interval(
 def cmd_request_message(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
     if not math.isfinite(p[0]):
         return MAV_RESULT_DENIED, f"Request denied: message id {p[0]}"
+    if v.request_from_services(ep, int(p[0])):
+        return MAV_RESULT_ACCEPTED, ""
     if ep.request(int(p[0]), v.snapshot()):
         return MAV_RESULT_ACCEPTED, ""
     return MAV_RESULT_DENIED, f"Request denied: message {int(p[0])} not available"
@@ -285,3 +293,4 @@ class CommandService:
             self.counters.rejected_commands += 1
             if why:
                 ep.statustext(4, why)
+                print(f"autopilot: {why}", flush=True)  # PX4's console says it too

@@ -5,7 +5,9 @@ intake.
 `(endpoint, msg, now_wall_s) -> None`, and ticks the services that stream on their own (the
 parameter list, mission retries). To add a GCS-side feature (FTP, LOG_REQUEST_*, a new
 message): build a service with a `tick(now_wall_s)` and its handlers, and `add()` it where the
-autopilot is wired (autopilot/cli.py) or in `Autopilot.__post_init__` (autopilot/loop.py).
+autopilot is wired (autopilot/cli.py) or in `Autopilot.__post_init__` (autopilot/loop.py); a
+self-contained protocol that recognises its own messages can instead be a `GcsService`
+appended to `services` (autopilot/onboard.py does so for FTP and the log protocol).
 Every handler runs in the loop thread, outside the control path: the loop calls the router
 only between plant steps, never between a sensor sample and its answer.
 """
@@ -35,6 +37,20 @@ class Ticking(Protocol):
     def tick(self, now_wall_s: float) -> None: ...
 
 
+class GcsService(Protocol):
+    """A self-contained GCS-side protocol (FTP, the log protocol): offered every message no
+    route took, ticked with the others, asked first by MAV_CMD_REQUEST_MESSAGE, closed at
+    exit (autopilot/mavlink/ftp_service.py, log_server.py)."""
+
+    def handle(self, ep: GcsEndpoint, msg: Any) -> bool: ...
+
+    def tick(self, now_wall_s: float) -> None: ...
+
+    def request(self, ep: GcsEndpoint, msg_id: int, time_boot_ms: int) -> bool: ...
+
+    def close(self) -> None: ...
+
+
 class GcsRouter:
     """Message type -> handler. An exact type wins over a prefix; unrouted messages are
     ignored (a GCS sends many we do not serve)."""
@@ -43,6 +59,7 @@ class GcsRouter:
         self._by_type: dict[str, MessageHandler] = {}
         self._by_prefix: list[tuple[str, MessageHandler]] = []
         self._services: list[Ticking] = []
+        self.services: list[GcsService] = []  # append to add one (autopilot/onboard.py)
 
     def on(self, msg_type: str, handler: MessageHandler) -> None:
         self._by_type[msg_type] = handler
@@ -60,13 +77,23 @@ class GcsRouter:
         if handler is None:
             handler = next((h for p, h in self._by_prefix if kind.startswith(p)), None)
         if handler is None:
-            return False
+            return any(sv.handle(ep, msg) for sv in self.services)
         handler(ep, msg, now_wall_s)
         return True
 
     def tick(self, now_wall_s: float) -> None:
         for s in self._services:
             s.tick(now_wall_s)
+        for sv in self.services:
+            sv.tick(now_wall_s)
+
+    def request(self, ep: GcsEndpoint, msg_id: int, time_boot_ms: int) -> bool:
+        """MAV_CMD_REQUEST_MESSAGE for a message a service sends (True: it did)."""
+        return any(sv.request(ep, msg_id, time_boot_ms) for sv in self.services)
+
+    def close(self) -> None:
+        for sv in self.services:
+            sv.close()
 
 
 @dataclass

@@ -88,6 +88,9 @@ class Autopilot:
     mission: MissionServer | None = None  # attach_mission()
     param_server: ParamServer | None = None  # attach_params()
     last_gcs_heartbeat_wall: float | None = None
+    # Called after every control tick, after the send, with the Autopilot (the flight log).
+    on_tick: Callable[[Autopilot], None] | None = None
+    flight_log: Any = None  # FlightLog (autopilot.flightlog), with --log-dir: closed at exit
     # the parts (built in __post_init__)
     router: GcsRouter = field(init=False)
     commands: CommandService = field(init=False)
@@ -109,6 +112,8 @@ class Autopilot:
     _autostarted: bool = False
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
+    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
+    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
     _stop: bool = False
     _next_housekeeping: float = 0.0
     _health: EstimatorHealth | None = None
@@ -171,6 +176,11 @@ class Autopilot:
         return self._u_applied
 
     @property
+    def services(self) -> list:
+        """The self-contained GCS services (FTP, the log protocol): append to add one."""
+        return self.router.services
+
+    @property
     def failsafe(self) -> str | None:
         """The active failsafe, for zenoh `status` (None: none)."""
         return self.monitors.active
@@ -218,9 +228,16 @@ class Autopilot:
         # Until the plant has answered, and again when it has gone quiet (a restarted plant
         # waits for its peer to speak first), tell it where we are.
         quiet = self._last_sensor_wall is not None and now_wall - self._last_sensor_wall > 1.0
+        full_scale = plant_codec.full_scale_of(self.controller)
         if (not self._plant_heard or quiet) and now_wall >= self._next_plant_hb:
+            # the full scale first: the plant checks it before its first step
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
             self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
             self._next_plant_hb = now_wall + 0.5
+        elif full_scale != self._full_scale_sent:
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         if self.gcs:
@@ -292,7 +309,8 @@ class Autopilot:
         if self.lockstep:
             self._t_s = usec * 1e-6
         t_est0 = time.perf_counter()
-        self.estimator.on_imu(plant_codec.imu_from_hil_sensor(msg))
+        self._last_imu = plant_codec.imu_from_hil_sensor(msg)
+        self.estimator.on_imu(self._last_imu)
         est_us = (time.perf_counter() - t_est0) * 1e6
         t = usec * 1e-6
         tick = t + 1e-9 >= self._next_tick_s
@@ -351,7 +369,10 @@ class Autopilot:
 
     def _send_controls(self, usec: int) -> None:
         controls, mode, flags = plant_codec.actuator_fields(
-            self._u_applied, self.flight.armed and self._motors_on, self.lockstep
+            self._u_applied,
+            self.flight.armed and self._motors_on,
+            self.lockstep,
+            *plant_codec.full_scale_of(self.controller),
         )
         # wire order: time_usec, flags, controls[16], mode
         self.plant.send_fast(hilcodec.HIL_ACTUATOR_CONTROLS, usec, flags, *controls, mode)
@@ -379,6 +400,8 @@ class Autopilot:
                 t, state, out, self._last_out, health, self.failsafe, self.flight.armed,
                 self.estimator.name, self.controller_name, self._truth_state,
             )  # fmt: skip
+        if self.on_tick is not None:
+            self.on_tick(self)
 
     def _maybe_autostart(self, est_ok: bool) -> None:
         name = self.params.flight.autostart_trajectory
@@ -387,7 +410,9 @@ class Autopilot:
         self._autostarted = True
         self.flight.arm(True, force=True)
         self.flight.landed_state = LANDED_IN_AIR
-        ok, why = self.flight.start_trajectory(name, absolute=True)
+        ok, why = self.flight.start_trajectory(
+            name, absolute=True, **self.params.flight.autostart_params
+        )
         if not ok:
             self.flight.events.append(Event(3, f"Autostart failed: {why}"))
 
@@ -395,6 +420,7 @@ class Autopilot:
         return self.truth.state(self.plant, self.estimator.origin)
 
     def close(self) -> None:
+        self.router.close()
         if self.telemetry is not None:
             self.telemetry.close()
         for lk in (self.plant, *(g.link for g in self.gcs)):
@@ -428,11 +454,23 @@ class Autopilot:
             traj_progress=self.flight.trajectory_progress(),
             sensors_ok=self._last_sensor_wall is not None,
             capabilities=CAPABILITIES,
+            extra=streams.stream_inputs(
+                self._last_imu,
+                self._truth_state,  # called only when HIL_STATE_QUATERNION is due
+                self._u_applied,
+                self.flight.armed and self._motors_on,
+            ),
         )
 
     # --- what command handlers see (autopilot.commands.Vehicle) -----------------------------
     def estimate_ok(self) -> bool:
         return self._health is not None and self._health.valid
+
+    def estimate_reason(self) -> str:
+        return self._health.reason if self._health is not None else "no sensor data yet"
+
+    def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool:
+        return self.router.request(ep, msg_id, self.time_boot_ms())
 
     def offboard_alive(self) -> bool:
         return self.setpoints.alive(time.monotonic())

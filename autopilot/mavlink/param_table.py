@@ -213,6 +213,7 @@ def _autopilot() -> list[ParamDef]:
         ),
         _make("QS_LND_THR_FRAC", a, "flight.land_detect_thrust_frac", True),
         _make("QS_GROUND_ALT", a, "flight.ground_alt_m", True),
+        _make("RTL_RETURN_ALT", a, "flight.rtl_return_alt_m", True, doc="RTL return altitude"),
         _make("QS_LOOP_RATE", a, "loop.rate_hz", False, doc="control loop rate", reboot=True),
         _make("QS_SENS_TOUT", a, "loop.sensor_timeout_s", True),
         _make("QS_EST", a, "estimator.name", False, doc="estimator"),
@@ -245,8 +246,9 @@ def _control_misc() -> list[ParamDef]:
         _make("QS_VEH_ARM", c, "vehicle.arm_m", False),
         _make("QS_VEH_G", c, "vehicle.g_mps2", False),
         _make("QS_U1_MIN", c, "limits.thrust_min_n", True),
-        _make("QS_U1_MAX", c, "limits.thrust_max_n", True),
-        _make("QS_MOM_MAX", c, "limits.moment_max", True),
+        # the wire's full scale (docs/wire-contract.md): never changed under a flying vehicle
+        _make("QS_U1_MAX", c, "limits.thrust_max_n", False),
+        _make("QS_MOM_MAX", c, "limits.moment_max", False),
         _make("QS_UAZ_MIN", c, "limits.ua_z_min_mps2", True),
         _make("MPC_TILTMAX_AIR", c, "limits.tilt_max_deg", True),
     ]
