@@ -12,7 +12,7 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
 # Standard gravity, m/s^2: MAVLink's mG unit (HIL_STATE_QUATERNION, RAW_IMU) and the 1 g of
 # an accelerometer at rest. The plant's own g (the paper's 9.81) is a vehicle parameter.
