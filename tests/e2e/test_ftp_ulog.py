@@ -20,7 +20,8 @@ import pytest
 
 from autopilot.mavlink import ftp
 from tests.conftest import free_udp_port
-from tests.e2e.test_protocol_support import (
+from tests.support.procs import mavutil, wait_for
+from tests.support.protocol import (
     ARMED_FLAG,
     NAV_LAND,
     ON_GROUND,
@@ -28,7 +29,6 @@ from tests.e2e.test_protocol_support import (
     takeoff,
     vehicle,
 )
-from tests.support.procs import mavutil, wait_for
 
 pytestmark = pytest.mark.e2e
 
