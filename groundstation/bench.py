@@ -1129,7 +1129,7 @@ def run_soak(cfg: SoakConfig, json_path: Path, command: str, progress=None) -> d
 
 
 # --------------------------------------------------------------------------------------------
-# `gs bench` (groundstation/cli.py parses, this runs)
+# `gs bench` (groundstation/cli/stack.py parses, this runs)
 # --------------------------------------------------------------------------------------------
 # Lockstep polling window (simplant/autopilot --spin-us) when each loop has its own CPU: a
 # loopback ping-pong costs ~14 us polled against ~90 us woken by select (docs/timing.md).

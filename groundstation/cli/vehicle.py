@@ -1,0 +1,165 @@
+"""Vehicle commands: status, arm, disarm, takeoff, land, hold, mode, goto."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from groundstation.cli.app import NEGATIVE_NUMBERS_OK, app, fail, out, with_link
+from groundstation.link import UsageError, VehicleLink
+
+
+@app.command()
+def status(
+    ctx: typer.Context,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Mode, armed state, position, health and link quality."""
+    from groundstation import commands
+
+    def run(lk: VehicleLink) -> None:
+        s = commands.status(lk)
+        if as_json:
+            print(json.dumps(s.as_dict()))
+            return
+        t = Table(title=f"vehicle {s.sysid}", show_header=False)
+        t.add_row("mode", s.mode)
+        t.add_row("armed", "[red]ARMED[/]" if s.armed else "disarmed")
+        t.add_row("landed", s.landed or "?")
+        t.add_row("position N E U (m)", _vec(s.position_neu_m))
+        t.add_row("velocity N E U (m/s)", _vec(s.velocity_neu_mps))
+        t.add_row("roll pitch yaw (deg)", _vec(s.attitude_deg, 1))
+        t.add_row("health", _health(s.battery))
+        t.add_row(
+            "link",
+            f"{s.link['url']}  {s.link['messages_per_s']} msg/s  loss {s.link['loss_pct']} %",
+        )
+        for text in s.texts:
+            t.add_row("message", text)
+        out.print(t)
+
+    with_link(ctx, run)
+
+
+def _health(h: dict | None) -> str:
+    if not h:
+        return "no SYS_STATUS"
+    parts = []
+    if h.get("voltage_v") is not None:
+        parts.append(f"battery {h['voltage_v']:.1f} V")
+    if h.get("remaining_pct") is not None:
+        parts.append(f"{h['remaining_pct']} %")
+    if "prearm_ok" in h:
+        parts.append("pre-arm ok" if h["prearm_ok"] else "[yellow]pre-arm failing[/]")
+    bad = h.get("unhealthy") or []
+    parts.append(f"[red]unhealthy: {', '.join(bad)}[/]" if bad else "sensors ok")
+    parts.append(f"load {h['load_pct']:.0f} %")
+    return ", ".join(parts)
+
+
+def _vec(v, digits: int = 2) -> str:
+    return "?" if v is None else "  ".join(f"{x:+.{digits}f}" for x in v)
+
+
+@app.command()
+def arm(
+    ctx: typer.Context,
+    force: Annotated[bool, typer.Option(help="skip pre-arm checks (force code 21196)")] = False,
+    wait: Annotated[
+        float, typer.Option(help="retry a rejected arm for this many seconds (pre-arm checks)")
+    ] = 0.0,
+) -> None:
+    """Arm the motors."""
+    from groundstation import commands
+
+    with_link(ctx, lambda lk: (commands.arm(lk, force, wait), out.print("armed")))
+
+
+@app.command()
+def disarm(
+    ctx: typer.Context,
+    force: Annotated[bool, typer.Option(help="disarm even in the air (force code)")] = False,
+) -> None:
+    """Disarm the motors (on the ground, unless --force)."""
+    from groundstation import commands
+
+    with_link(ctx, lambda lk: (commands.disarm(lk, force), out.print("disarmed")))
+
+
+@app.command()
+def takeoff(
+    ctx: typer.Context,
+    alt: Annotated[
+        float | None,
+        typer.Argument(help="altitude above home, m [default: the vehicle's MIS_TAKEOFF_ALT]"),
+    ] = None,
+    wait: Annotated[bool, typer.Option(help="wait until the climb is over (AUTO.LOITER)")] = False,
+) -> None:
+    """Take off (armed vehicle) and hold at ALT metres above home."""
+    from groundstation import commands
+
+    def run(lk: VehicleLink) -> None:
+        commands.takeoff(lk, alt)
+        out.print("takeoff accepted")
+        if wait:
+            commands.wait_takeoff_done(lk, max(60.0, lk.timeout_s))
+            out.print("holding")
+
+    with_link(ctx, run)
+
+
+@app.command()
+def land(
+    ctx: typer.Context,
+    wait: Annotated[bool, typer.Option(help="wait until landed and disarmed")] = False,
+) -> None:
+    """Land where the vehicle is."""
+    from groundstation import commands
+
+    def run(lk: VehicleLink) -> None:
+        commands.land(lk)
+        out.print("land accepted")
+        if wait:
+            commands.wait_disarmed(lk, max(120.0, lk.timeout_s))
+            out.print("landed and disarmed")
+
+    with_link(ctx, run)
+
+
+@app.command()
+def hold(ctx: typer.Context) -> None:
+    """Hold position (AUTO.LOITER)."""
+    mode(ctx, "AUTO.LOITER")
+
+
+@app.command()
+def mode(
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="PX4 mode name or alias (hold, land, offboard...)")],
+) -> None:
+    """Set the flight mode (MAV_CMD_DO_SET_MODE, PX4 encoding)."""
+    from groundstation import commands
+    from quadsil import px4modes
+
+    try:
+        px4 = px4modes.lookup(name)
+    except KeyError as e:
+        raise fail(UsageError(str(e.args[0]))) from None
+    with_link(ctx, lambda lk: (commands.set_mode(lk, px4.name), out.print(f"mode {px4.name}")))
+
+
+@app.command(context_settings=NEGATIVE_NUMBERS_OK)
+def goto(
+    ctx: typer.Context,
+    x: Annotated[float, typer.Argument(help="north of home, m")],
+    y: Annotated[float, typer.Argument(help="east of home, m")],
+    z: Annotated[float, typer.Argument(help="altitude above home, m (positive up)")],
+    yaw: Annotated[float | None, typer.Option(help="heading, deg (0 north, 90 east)")] = None,
+) -> None:
+    """Fly to X north, Y east (m from home) at Z metres above home (MAV_CMD_DO_REPOSITION)."""
+    from groundstation import commands
+
+    with_link(ctx, lambda lk: (commands.goto(lk, x, y, z, yaw), out.print("goto accepted")))
