@@ -114,9 +114,29 @@ def fallback_url(sysid: int) -> str:
     return f"udpout:127.0.0.1:{VEHICLE_GCS_PORT + max(0, sysid - 1)}"
 
 
+NETWORK_LINKS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+LINK_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial device"
+
+
+def check_url(url: str) -> None:
+    """UsageError (exit 2) for a link URL pymavlink would trip over with a traceback or an
+    unrelated message: an unknown scheme, a missing host or a port outside 1..65535. Serial
+    devices (/dev/..., COMn, with an optional ',BAUD') pass through unchecked."""
+    if url.startswith("/dev/") or url.upper().startswith("COM"):
+        return
+    kind, _, rest = url.partition(":")
+    if kind not in NETWORK_LINKS:
+        raise UsageError(f"bad link {url!r}: expected {LINK_FORMS}")
+    host, _, port_s = rest.rpartition(":")
+    if not host or not port_s.isdigit() or not 1 <= int(port_s) <= 65535:
+        raise UsageError(f"bad link {url!r}: expected {kind}:HOST:PORT with a port in 1..65535")
+
+
 def resolve_url(url: str, sysid: int, fallback: bool = True) -> tuple[str, str | None]:
     """(the URL to open, a note for stderr or None). A taken `udpin` port falls back to the
-    vehicle's own GCS port when `fallback` is set; otherwise that is an error."""
+    vehicle's own GCS port when `fallback` is set; otherwise that is an error. A malformed
+    URL is a UsageError (check_url)."""
+    check_url(url)
     kind, _, rest = url.partition(":")
     if kind in ("udpin", "udp") and ":" in rest:
         host, _, port_s = rest.rpartition(":")

@@ -101,14 +101,15 @@ class TelemetrySubscriber:
 
 class Recorder:
     """Writes OUT.tlog from MAVLink messages (`on_mavlink`, a VehicleLink listener) and
-    OUT.telemetry.jsonl from zenoh samples (`on_sample`, from any thread)."""
+    OUT.telemetry.jsonl from zenoh samples (`on_sample`, from any thread). telemetry=False
+    (`gs record --no-zenoh`): no .jsonl file at all, samples and marks are dropped."""
 
-    def __init__(self, out: Path) -> None:
+    def __init__(self, out: Path, telemetry: bool = True) -> None:
         out.parent.mkdir(parents=True, exist_ok=True)
         self.tlog_path = out.with_name(out.name + ".tlog")
-        self.jsonl_path = out.with_name(out.name + ".telemetry.jsonl")
+        self.jsonl_path = out.with_name(out.name + ".telemetry.jsonl") if telemetry else None
         self._tlog = open(self.tlog_path, "wb")  # noqa: SIM115 (closed in close())
-        self._jsonl = open(self.jsonl_path, "w")  # noqa: SIM115
+        self._jsonl = open(self.jsonl_path, "w") if self.jsonl_path else None  # noqa: SIM115
         self._lock = threading.Lock()
         self.messages = 0
         self.samples = 0
@@ -137,7 +138,7 @@ class Recorder:
         with self._lock:
             if isinstance(t, (int, float)):
                 self.last_t_s = float(t)
-            if self._closed:
+            if self._closed or self._jsonl is None:
                 return
             self._jsonl.write(line + "\n")
             self.samples += 1
@@ -148,14 +149,15 @@ class Recorder:
         payload = {"event": event, "t_s": self.last_t_s}
         line = json.dumps({"wall_s": round(time.time(), 6), "key": EVENT_KEY, "payload": payload})
         with self._lock:
-            if not self._closed:
+            if not self._closed and self._jsonl is not None:
                 self._jsonl.write(line + "\n")
 
     def flush(self) -> None:
         with self._lock:
             if not self._closed:
                 self._tlog.flush()
-                self._jsonl.flush()
+                if self._jsonl is not None:
+                    self._jsonl.flush()
 
     def _flusher(self) -> None:
         while not self._stop.wait(FLUSH_S):
@@ -169,7 +171,8 @@ class Recorder:
                 return
             self._closed = True
             self._tlog.close()
-            self._jsonl.close()
+            if self._jsonl is not None:
+                self._jsonl.close()
 
 
 def read_jsonl(path: Path) -> list[tuple[str, dict]]:

@@ -55,7 +55,7 @@ def run_record(
 ) -> tuple[int, int]:
     """Record until duration_s, Ctrl-C or SIGTERM. Returns (MAVLink messages, samples)."""
     lk = VehicleLink(opts.link, opts.sysid, opts.timeout)
-    rec = Recorder(out_prefix)
+    rec = Recorder(out_prefix, telemetry=zenoh)
     lk.listeners.append(rec.on_mavlink)
     sub = None
     try:
@@ -63,7 +63,8 @@ def run_record(
             sub = _subscriber(opts, rec.on_sample)
         lk.wait_heartbeat()
         if console is not None:
-            console.print(f"recording to {rec.tlog_path} and {rec.jsonl_path} (Ctrl-C stops)")
+            to = " and ".join(str(p) for p in (rec.tlog_path, rec.jsonl_path) if p)
+            console.print(f"recording to {to} (Ctrl-C stops)")
         end = math.inf if duration_s is None else time.monotonic() + duration_s
         with sigterm_as_interrupt(), contextlib.suppress(KeyboardInterrupt):
             while time.monotonic() < end:
@@ -77,6 +78,18 @@ def run_record(
 
 
 # --- the live view ----------------------------------------------------------------------
+# Wall-clock ages (gs is a viewer: links to the outside world live on the wall clock). The
+# slowest topic, `status`, comes at 2 Hz: 2 s without any sample is four missed ones.
+STALE_S = 2.0
+AGE_OUT_S = 10.0  # a vehicle silent this long leaves the view (zenoh's own lease is 10 s)
+
+
+def _stale_text(age_s: float | None) -> Text | None:
+    if age_s is None or age_s < STALE_S:
+        return None
+    return Text(f"STALE: no telemetry for {age_s:.1f} s (vehicle gone?)", style="bold red")
+
+
 def _f(v, digits: int = 2) -> str:
     if v is None:
         return "-"
@@ -192,22 +205,47 @@ FLEET_COLUMNS = ("sysid", "t s", "mode", "armed", "est.", "position x y z m", "|
                  "late")  # fmt: skip
 
 
-def render_fleet(latest: Latest, rates: dict[int, float]) -> Group:
-    """Every vehicle heard, one row per sysid (sorted), and its sample rate."""
+def render_fleet(
+    latest: Latest, rates: dict[int, float], ages: dict[int, float] | None = None
+) -> Group:
+    """Every vehicle heard, one row per sysid (sorted), its sample rate and, when it has been
+    silent for STALE_S (ages: sysid -> wall seconds since its last sample), STALE."""
+    ages = ages or {}
     t = Table(title=f"{len(latest)} vehicles (ENU, each in its own local frame)")
-    for c in (*FLEET_COLUMNS, "msg/s"):
+    for c in (*FLEET_COLUMNS, "msg/s", "link"):
         t.add_column(c, justify="right")
     for sysid in sorted(latest):
-        t.add_row(*fleet_row(sysid, latest[sysid]), f"{rates.get(sysid, 0.0):.0f}")
+        stale = _stale_text(ages.get(sysid))
+        link = Text(f"STALE {ages[sysid]:.0f} s", style="bold red") if stale else Text("ok")
+        t.add_row(*fleet_row(sysid, latest[sysid]), f"{rates.get(sysid, 0.0):.0f}", link)
     return Group(t)
 
 
-def render_any(latest: Latest, rates: dict[int, dict[str, float]]) -> Group:
-    """One vehicle: the full view (with its sysid); several: the fleet table."""
+def render_any(
+    latest: Latest, rates: dict[int, dict[str, float]], ages: dict[int, float] | None = None
+) -> Group:
+    """One vehicle: the full view (with its sysid, and a STALE line when silent); several:
+    the fleet table; none left (all aged out): a line saying so."""
+    ages = ages or {}
+    if not latest:
+        return Group(Text(f"no vehicle heard for {AGE_OUT_S:g} s or more (waiting)", "bold red"))
     if len(latest) == 1:
         ((sysid, one),) = latest.items()
-        return Group(Text(f"vehicle {sysid}", style="bold"), render(one, rates.get(sysid, {})))
-    return render_fleet(latest, {s: sum(r.values()) for s, r in rates.items()})
+        parts = [Text(f"vehicle {sysid}", style="bold")]
+        stale = _stale_text(ages.get(sysid))
+        if stale is not None:
+            parts.append(stale)
+        return Group(*parts, render(one, rates.get(sysid, {})))
+    return render_fleet(latest, {s: sum(r.values()) for s, r in rates.items()}, ages)
+
+
+def age_out(latest: Latest, seen: dict[int, float], now: float) -> dict[int, float]:
+    """Drop the vehicles silent for AGE_OUT_S (seen: sysid -> wall time of its last sample);
+    returns the ages of those left."""
+    for sysid in [s for s, t in seen.items() if now - t >= AGE_OUT_S]:
+        latest.pop(sysid, None)
+        seen.pop(sysid)
+    return {s: now - t for s, t in seen.items()}
 
 
 def watch_endpoints(opts, vehicles: int) -> list[str]:
@@ -231,6 +269,7 @@ def run_watch(
     which = "*" if all_vehicles else str(opts.sysid)
     sub = _subscriber(opts, sysid=which, connect=watch_endpoints(opts, vehicles))
     latest: Latest = {}
+    seen: dict[int, float] = {}  # sysid -> wall time of its last sample
     counts: dict[int, dict[str, int]] = {}
     rates: dict[int, dict[str, float]] = {}
     total = 0
@@ -240,27 +279,33 @@ def run_watch(
         if k is None:
             return False
         latest.setdefault(k[0], {})[k[1]] = doc
+        seen[k[0]] = time.monotonic()
         return True
 
     try:
         t0 = time.monotonic()
         end = math.inf if duration_s is None else t0 + duration_s
+        # One deadline for the first sample (the query and the wait after it), so the
+        # message below states the wait that really happened.
+        first_by = min(end, t0 + opts.timeout)
         # Whatever exists already (the autopilot's queryable), so the first screen is full.
         with contextlib.suppress(Exception):
-            for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{which}/*", 1.0):
+            for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{which}/*", min(1.0, opts.timeout)):
                 put(key, doc)
+        while not latest and time.monotonic() < first_by:
+            item = sub.get(max(0.01, first_by - time.monotonic()))
+            if item is not None:
+                put(*item)
         if not latest:
-            first = sub.get(min(opts.timeout, max(0.1, end - time.monotonic())))
-            if first is None or not put(*first):
-                who = "any vehicle" if all_vehicles else f"sysid {opts.sysid}"
-                raise GsError(
-                    f"no telemetry on zenoh for {who} within {opts.timeout:g} s "
-                    "(autopilot running? --zenoh-connect?)"
-                )
+            who = "any vehicle" if all_vehicles else f"sysid {opts.sysid}"
+            raise GsError(
+                f"no telemetry on zenoh for {who} within {time.monotonic() - t0:.1f} s "
+                "(autopilot running? --zenoh-connect?)"
+            )
         with (
             sigterm_as_interrupt(),
             contextlib.suppress(KeyboardInterrupt),
-            Live(render_any(latest, rates), console=console, refresh_per_second=hz) as live,
+            Live(render_any(latest, rates, {}), console=console, refresh_per_second=hz) as live,
         ):
             win0 = time.monotonic()
             while time.monotonic() < end:
@@ -279,7 +324,8 @@ def run_watch(
                     rates = {s: {k: v / (now - win0) for k, v in c.items()}
                              for s, c in counts.items()}  # fmt: skip
                     counts, win0 = {}, now
-                live.update(render_any(latest, rates))
+                ages = age_out(latest, seen, now)
+                live.update(render_any(latest, rates, ages))
     finally:
         sub.close()
     return total

@@ -257,6 +257,9 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     p = resolve(path, "scenario")
     if p is None:
         return Scenario()
+    if not p.exists():
+        known = ", ".join(sorted(f.stem for f in SCENARIOS_DIR.glob("*.toml"))) or "none"
+        raise ConfigError(str(p), "", f"no such scenario file; packaged scenarios: {known}")
     return _load(Scenario, p)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 from pathlib import Path
 from typing import Annotated
 
@@ -12,19 +13,31 @@ from groundstation.cli.app import NEGATIVE_NUMBERS_OK, fail, out, param_app, wit
 from groundstation.link import GsError, VehicleLink
 
 
+def name_matches(name: str, pattern: str) -> bool:
+    """Case-insensitive: a glob (`*`, `?`, `[...]`) matches the whole name (fnmatch, as
+    `param show MPC*` in PX4's shell), any other pattern is a substring."""
+    name, pattern = name.upper(), pattern.upper()
+    if any(c in pattern for c in "*?["):
+        return fnmatch.fnmatchcase(name, pattern)
+    return pattern in name
+
+
 @param_app.command("list")
 def param_list(
     ctx: typer.Context,
-    pattern: Annotated[str | None, typer.Argument(help="only names containing this")] = None,
+    pattern: Annotated[
+        str | None,
+        typer.Argument(help="only names containing this, or matching this glob ('MPC*')"),
+    ] = None,
 ) -> None:
-    """List all parameters."""
+    """List all parameters (PATTERN: a substring or a glob, case-insensitive)."""
     from groundstation import params
 
     def run(lk: VehicleLink) -> None:
         ps = params.list_all(lk)
         t = Table("name", "value")
         for k, v in ps.items():
-            if pattern is None or pattern.upper() in k.upper():
+            if pattern is None or name_matches(k, pattern):
                 t.add_row(k, f"{v:g}")
         out.print(t)
 

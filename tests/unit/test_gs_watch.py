@@ -68,7 +68,7 @@ def test_render_fleet_has_one_row_per_vehicle_sorted() -> None:
     rows = [ln for ln in text.splitlines() if "AUTO.TRAJECTORY" in ln]
     assert [ln.split("│")[1].strip() for ln in rows] == ["1", "2", "3"]
     assert "disarmed" in rows[0] and "ARMED" in rows[1] and "ARMED" in rows[2]
-    assert rows[0].split("│")[-2].strip() == "310"  # the vehicle's sample rate
+    assert rows[0].split("│")[-3].strip() == "310"  # the vehicle's sample rate (then link)
     assert "-3.0 +0.5 +2.0" in rows[0] and "+3.0 +0.5 +2.0" in rows[2]
 
 
