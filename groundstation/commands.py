@@ -11,6 +11,7 @@ import math
 import time
 from dataclasses import dataclass
 
+from groundstation import userframe
 from groundstation.link import GsError, Rejected, UsageError, VehicleLink
 from quadsil import px4modes
 from quadsil.frames import GeoOrigin
@@ -286,13 +287,14 @@ class Status:
     mode: str
     armed: bool
     system_status: int
-    position_neu_m: tuple[float, float, float] | None
+    position_neu_m: tuple[float, float, float] | None  # from home (position_frame)
     velocity_neu_mps: tuple[float, float, float] | None
     attitude_deg: tuple[float, float, float] | None  # roll, pitch, yaw (NED/FRD, as MAVLink)
     landed: str | None
     battery: dict | None
     link: dict
     texts: list[str]
+    position_frame: str = userframe.FROM_HOME
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -309,8 +311,12 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     ext = link.last.get("EXTENDED_SYS_STATE")
     sys_ = link.last.get("SYS_STATUS")
     pos = vel = None
+    hp = link.last.get("HOME_POSITION")
+    if hp is None and lp is not None:
+        hp = link.request_message(MSG_ID_HOME_POSITION, "HOME_POSITION", 0.5)
+    home_ned = None if hp is None else (hp.x, hp.y, hp.z)
     if lp is not None:
-        pos = (lp.x, lp.y, -lp.z)
+        pos = userframe.neu_from_ned((lp.x, lp.y, lp.z), home_ned)  # as commands take them
         vel = (lp.vx, lp.vy, -lp.vz)
     attd = None
     if att is not None:
@@ -336,4 +342,5 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
             "bad_frames": link.bad,
         },
         texts=[t for _, _, t in link.texts[-5:]],
+        position_frame=userframe.FROM_HOME if home_ned else userframe.FROM_ORIGIN,
     )

@@ -17,9 +17,10 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from groundstation import userframe
 from groundstation.link import GsError, VehicleLink
 from groundstation.record import Recorder, TelemetrySubscriber
-from quadsil import wire
+from quadsil import frames, wire
 
 
 @contextlib.contextmanager
@@ -127,19 +128,20 @@ def render(latest: dict[str, dict], rates: dict[str, float]) -> Group:
         f"{'lockstep' if sts.get('lockstep') else 'real time'}",
         style="bold",
     )
-    pos = (st.get("estimate") or {}).get("position_m")
-    rpos = ref.get("position_m")
-    t = Table(title="tracking (world ENU, m)", expand=False)
+    frame, home = view_frame(sts)
+    pos = _neu((st.get("estimate") or {}).get("position_m"), home)
+    rpos = _neu(ref.get("position_m"), home)
+    t = Table(title=f"tracking ({frame}, m)", expand=False)
     for c in ("axis", "position", "reference", "error"):
         t.add_column(c, justify="right")
-    for i, ax in enumerate("xyz"):
+    for i, ax in enumerate("NEU"):
         p = pos[i] if pos and pos[i] is not None else None
         r = rpos[i] if rpos and rpos[i] is not None else None
         e = None if p is None or r is None else p - r
         t.add_row(ax, _f(p), _f(r), _f(e, 3))
     if pos and rpos and None not in pos and None not in rpos:
         t.add_row("|e|", "", ref.get("source", ""), _f(math.dist(pos, rpos), 3))
-    u = Table(title="inputs (applied; limits u1 [0, 9] N, |u2..u4| <= 8)")
+    u = Table(title="inputs (u1 N in [0, 9], u2..u4 N·m within ±8)")
     for c in ("input", "commanded", "applied", "gauge"):
         u.add_column(c, justify="right")
     uc = ctl.get("u_commanded") or [None] * 4
@@ -159,6 +161,22 @@ def render(latest: dict[str, dict], rates: dict[str, float]) -> Group:
     tm.add_row("late", str(tim.get("late_iterations", "-")), "", "")
     rt = Text("samples/s: " + "  ".join(f"{k} {v:.0f}" for k, v in sorted(rates.items())))
     return Group(head, t, u, o, tm, rt)
+
+
+def view_frame(status: dict) -> tuple[str, tuple[float, float, float] | None]:
+    """(the frame's name, home in local NED or None). The telemetry is world ENU from the
+    local origin; a `status.home_m` (world ENU, when the autopilot publishes it) makes the
+    view N E U from home, as `gs status` and every command."""
+    h = status.get("home_m")
+    if isinstance(h, list) and len(h) == 3 and None not in h:
+        return userframe.FROM_HOME, frames.enu_to_ned(h)
+    return userframe.FROM_ORIGIN, None
+
+
+def _neu(p_enu, home_ned) -> list | None:
+    if not p_enu or len(p_enu) != 3 or None in p_enu:
+        return None
+    return list(userframe.neu_from_enu(p_enu, home_ned))
 
 
 # --- several vehicles --------------------------------------------------------------------
@@ -181,8 +199,9 @@ def fleet_row(sysid: int, latest: dict[str, dict]) -> list[str]:
     ctl = latest.get("control", {})
     tim = latest.get("timing", {})
     # the reference's `source` is the mode that produced it: the mode column says it
-    pos = (st.get("estimate") or {}).get("position_m")
-    rpos = ref.get("position_m")
+    _, home = view_frame(sts)
+    pos = _neu((st.get("estimate") or {}).get("position_m"), home)
+    rpos = _neu(ref.get("position_m"), home)
     err = None
     if pos and rpos and None not in pos and None not in rpos:
         err = math.dist(pos, rpos)
@@ -201,7 +220,7 @@ def fleet_row(sysid: int, latest: dict[str, dict]) -> list[str]:
     ]
 
 
-FLEET_COLUMNS = ("sysid", "t s", "mode", "armed", "est.", "position x y z m", "|e| m", "u1 N",
+FLEET_COLUMNS = ("sysid", "t s", "mode", "armed", "est.", "position N E U m", "|e| m", "u1 N",
                  "late")  # fmt: skip
 
 
@@ -211,7 +230,8 @@ def render_fleet(
     """Every vehicle heard, one row per sysid (sorted), its sample rate and, when it has been
     silent for STALE_S (ages: sysid -> wall seconds since its last sample), STALE."""
     ages = ages or {}
-    t = Table(title=f"{len(latest)} vehicles (ENU, each in its own local frame)")
+    frames_seen = {view_frame(v.get("status", {}))[0] for v in latest.values()}
+    t = Table(title=f"{len(latest)} vehicles ({' / '.join(sorted(frames_seen))}, each its own)")
     for c in (*FLEET_COLUMNS, "msg/s", "link"):
         t.add_column(c, justify="right")
     for sysid in sorted(latest):

@@ -29,9 +29,9 @@ def status(
         t.add_row("mode", s.mode)
         t.add_row("armed", "[red]ARMED[/]" if s.armed else "disarmed")
         t.add_row("landed", s.landed or "?")
-        t.add_row("position N E U (m)", _vec(s.position_neu_m))
+        t.add_row(f"position {s.position_frame} (m)", _vec(s.position_neu_m))
         t.add_row("velocity N E U (m/s)", _vec(s.velocity_neu_mps))
-        t.add_row("roll pitch yaw (deg)", _vec(s.attitude_deg, 1))
+        t.add_row("roll pitch heading (deg)", _vec(s.attitude_deg, 1))
         t.add_row("health", _health(s.battery))
         t.add_row(
             "link",

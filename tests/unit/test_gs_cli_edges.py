@@ -3,6 +3,7 @@ recording without zenoh, a missing scenario, the docs on signing, watch's stale 
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import time
@@ -129,3 +130,40 @@ def test_watch_says_how_long_it_really_waited() -> None:
     said = float(re.search(r"within ([0-9.]+) s", str(e.value)).group(1))
     assert said >= 1.5 and waited >= said - 0.05
     assert waited - said < 1.0  # what is said is what was waited (zenoh's close aside)
+
+
+# --- frames: gs status is N E U from home, as the commands -------------------------------------
+def test_userframe_conversions() -> None:
+    from groundstation import userframe
+
+    assert userframe.neu_from_ned((1.0, 2.0, -3.0)) == (1.0, 2.0, 3.0)
+    assert userframe.neu_from_ned((1.0, 2.0, -3.0), (0.5, 0.5, 0.2)) == (0.5, 1.5, 3.2)
+    assert userframe.neu_from_enu((2.0, 1.0, 3.0)) == (1.0, 2.0, 3.0)  # ENU x east
+    assert userframe.heading_deg(0.0) == pytest.approx(90.0)  # psi 0 faces east
+    assert userframe.heading_deg(math.pi / 2) == pytest.approx(0.0)  # north
+
+
+def test_status_position_is_from_home_not_from_the_local_origin() -> None:
+    from groundstation import commands
+    from groundstation.link import VehicleLink
+    from tests.conftest import free_udp_port
+    from tests.unit.test_gs_protocols import FakeVehicle
+
+    def answer(veh, m) -> None:  # REQUEST_MESSAGE(HOME_POSITION): home 0.27 m north of 0
+        if m.get_type() == "COMMAND_LONG" and m.command == 512 and int(m.param1) == 242:
+            veh.mav.command_ack_send(512, 0)
+            veh.mav.home_position_send(473977420, 85455940, 488000, 0.27, 0.05, 0.19,
+                                       (1, 0, 0, 0), 0, 0, 0)  # fmt: skip
+
+    port = free_udp_port()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", 1, 3.0, fallback=False)
+    veh = FakeVehicle(port, answer)
+    try:
+        link.wait_heartbeat(3.0)
+        veh.mav.local_position_ned_send(0, 0.27, 0.05, 0.19, 0.0, 0.0, 0.0)  # at rest at home
+        s = commands.status(link, listen_s=0.5)
+    finally:
+        veh.close()
+        link.close()
+    assert s.position_frame == "N E U from home"
+    assert s.position_neu_m == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)

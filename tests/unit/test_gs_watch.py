@@ -48,7 +48,7 @@ def test_fleet_row_field_by_field() -> None:
     assert row["mode"] == "AUTO.TRAJECTORY"
     assert row["armed"] == "ARMED"
     assert row["est."] == "ok"
-    assert row["position x y z m"] == "-3.0 +0.5 +2.0"
+    assert row["position N E U m"] == "+0.5 -3.0 +2.0"  # ENU (-3, 0.5, 2): N 0.5, E -3
     assert row["|e| m"] == "+0.050"  # |(0.03, 0, 0.04)|
     assert row["u1 N"] == "+7.90"
     assert row["late"] == "4"
@@ -58,7 +58,7 @@ def test_fleet_row_of_a_vehicle_heard_only_partly() -> None:
     row = dict(zip(FLEET_COLUMNS, fleet_row(1, {"status": {"estimator_healthy": False}}),
                    strict=True))  # fmt: skip
     assert row["armed"] == "disarmed" and row["est."] == "BAD"
-    assert row["position x y z m"] == "-" and row["|e| m"] == "-" and row["mode"] == "?"
+    assert row["position N E U m"] == "-" and row["|e| m"] == "-" and row["mode"] == "?"
 
 
 def test_render_fleet_has_one_row_per_vehicle_sorted() -> None:
@@ -69,13 +69,14 @@ def test_render_fleet_has_one_row_per_vehicle_sorted() -> None:
     assert [ln.split("│")[1].strip() for ln in rows] == ["1", "2", "3"]
     assert "disarmed" in rows[0] and "ARMED" in rows[1] and "ARMED" in rows[2]
     assert rows[0].split("│")[-3].strip() == "310"  # the vehicle's sample rate (then link)
-    assert "-3.0 +0.5 +2.0" in rows[0] and "+3.0 +0.5 +2.0" in rows[2]
+    assert "+0.5 -3.0 +2.0" in rows[0] and "+0.5 +3.0 +2.0" in rows[2]
 
 
 def test_render_any_one_vehicle_is_the_full_view_with_its_sysid() -> None:
     text = _text(render_any({2: _vehicle(1.0)}, {2: {"state": 100.0}}))
     assert text.startswith("vehicle 2")
-    assert "tracking (world ENU, m)" in text and "loop timing" in text
+    assert "tracking (N E U from the local origin, m)" in " ".join(text.split())
+    assert "loop timing" in text
     assert "vehicles" not in text.splitlines()[0]
     many = _text(render_any({1: _vehicle(0.0), 2: _vehicle(1.0)}, {}))
     assert "2 vehicles" in many and "tracking (world ENU, m)" not in many
@@ -91,3 +92,14 @@ def test_watch_endpoints_instance_ports_unless_given() -> None:
     ]
     given = SimpleNamespace(zenoh_connect=["tcp/127.0.0.1:9000"], zenoh_config=None)
     assert watch_endpoints(given, 3) == ["tcp/127.0.0.1:9000"]
+
+
+def test_watch_shows_n_e_u_from_home_when_the_status_carries_home() -> None:
+    v = _vehicle(1.0)
+    v["status"]["home_m"] = [0.25, 0.1, -0.2]  # world ENU
+    text = _text(render_any({1: v}, {}))
+    assert "tracking (N E U from home, m)" in text
+    rows = {ln.split("│")[1].strip(): ln for ln in text.splitlines() if ln.count("│") >= 4}
+    assert "+0.40" in rows["N"] and "+0.75" in rows["E"] and "+2.20" in rows["U"]
+    row = dict(zip(FLEET_COLUMNS, fleet_row(1, v), strict=True))
+    assert row["position N E U m"] == "+0.4 +0.8 +2.2"
