@@ -1,13 +1,21 @@
 """`gs plot`: paper-style figures and a metrics summary from a recorded flight.
 
 Input: OUT.telemetry.jsonl from `gs record` / `gs demo` (zenoh `state`, `reference`,
-`control`, `observer`); when it has no `state` samples, positions come from OUT.tlog's
-LOCAL_POSITION_NED instead. Time axis: the autopilot clock t_s (simulation time in lockstep).
-Frames: world ENU as the telemetry carries it (x east, y north, z up).
+`control`, `observer`, `status`), with OUT.tlog beside it for home; or a tlog alone, as
+MAVProxy, QGroundControl or `gs record --no-zenoh` write it (plot_tlog.py: positions,
+setpoints, attitude, modes and armed state from the MAVLink messages).
+
+One frame for every figure and metric, the operator's (groundstation/userframe.py): N, E, U
+metres from home (HOME_POSITION of the tlog, else `status.home_m`; without either, from the
+local origin, and the labels say so), heading in degrees (0 north, 90 east), roll and pitch as
+MAVLink's (FRD). Time: seconds from the start of the recording, on the autopilot clock
+(simulation time in lockstep); `t0_s` in the metrics is that clock's value at the start.
 
 The tracking error uses the plant's ground truth (`state.truth`) when it was recorded, the
-estimate otherwise; the metrics say which. Metrics are given for the whole flight and for each
-segment of the reference (`reference.source`: takeoff, hold, paper, circle, land...).
+estimate otherwise; the metrics say which. Segments: the stretches of one flight mode while
+armed (disarmed time on the ground is no segment), named by what they are: takeoff, hold,
+goto (a hold whose setpoint moved), trajectory NAME (the operator's `trajectory NAME` mark,
+as `gs demo` writes), mission, offboard, land, rtl.
 """
 
 from __future__ import annotations
@@ -19,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation import userframe
 from groundstation.link import UsageError
 from groundstation.record import read_jsonl
-from quadsil import frames, wire
-
-NAN3 = (math.nan, math.nan, math.nan)
+from quadsil import frames
 
 
 def _arr(v, n: int) -> list[float]:
@@ -40,20 +47,28 @@ class Series:
 
 @dataclass
 class Flight:
+    """A recorded flight in the operator's frame (module docstring), t from the start."""
+
     pos: Series | None = None  # what the error is measured on
     pos_source: str = "estimate"
-    est: Series | None = None
+    est: Series | None = None  # N, E, U from home, m
     truth: Series | None = None
-    euler: Series | None = None
+    att: Series | None = None  # roll, pitch, heading, deg (estimate)
+    att_truth: Series | None = None
     ref_pos: Series | None = None
-    ref_yaw: Series | None = None
-    ref_source: list[tuple[float, str]] | None = None  # (t, source) at each change
+    ref_heading: Series | None = None  # deg
+    ref_source: list[tuple[float, str]] | None = None  # (t, mode) at each change
+    armed: list[tuple[float, bool]] = field(default_factory=list)  # (t, armed) at each change
     u_cmd: Series | None = None
     u_app: Series | None = None
-    att_d: Series | None = None  # phi_d, theta_d from the controller internals
-    d_t: Series | None = None
-    d_tau: Series | None = None
+    att_d: Series | None = None  # roll_d, pitch_d, deg, from the controller internals
+    d_t: Series | None = None  # observer D_t_hat, N E U, m/s^2
+    d_tau: Series | None = None  # observer D_tau_hat, rad/s^2 (Euler-rate axes phi theta psi)
+    aux: dict[str, Series] = field(default_factory=dict)  # anti-windup states lambda1..4
+    nn: dict[str, Series] = field(default_factory=dict)  # network weight norms
     events: list[tuple[float, str]] = field(default_factory=list)  # gs/event marks
+    frame: str = userframe.FROM_ORIGIN
+    t0_s: float = 0.0  # the autopilot clock at the recording's start
 
 
 def _series(rows: list[tuple[float, list[float]]]) -> Series | None:
@@ -63,25 +78,66 @@ def _series(rows: list[tuple[float, list[float]]]) -> Series | None:
     return Series(np.array([r[0] for r in rows]), np.array([r[1] for r in rows], dtype=float))
 
 
-def load_flight(jsonl: Path) -> Flight:
-    est, tru, eul, rp, ry, uc, ua, ad, dt, dtau = ([] for _ in range(10))
+def attitude_deg(euler_rad) -> list[float]:
+    """Internal (phi, theta, psi) -> (roll, pitch, heading) in degrees, MAVLink's sense."""
+    e = _arr(euler_rad, 3)
+    if not all(math.isfinite(x) for x in e):
+        return [math.nan] * 3
+    return [math.degrees(a) for a in frames.euler_internal_to_ned(e)]
+
+
+def unwrap_deg(s: Series | None, col: int) -> None:
+    """Heading without the +-180 jumps (a turn through south reads as one line)."""
+    if s is not None:
+        y = s.y[:, col]
+        ok = np.isfinite(y)
+        y[ok] = np.degrees(np.unwrap(np.radians(y[ok])))
+
+
+def load_flight(jsonl: Path, home_ned=None) -> Flight:
+    """The telemetry (world ENU from the local origin) in the operator's frame; home_ned:
+    HOME_POSITION's x, y, z (the tlog's), else the status topic's home_m when it has one."""
+    rows = read_jsonl(jsonl)
+    if home_ned is None:
+        for topic, d in rows:
+            h = d.get("home_m") if topic == "status" else None
+            if isinstance(h, list) and len(h) == 3 and None not in h:
+                home_ned = frames.enu_to_ned(h)
+                break
+    times = [d["t_s"] for _, d in rows if isinstance(d.get("t_s"), (int, float))]
+    t0 = float(min(times)) if times else 0.0
+
+    def neu(v) -> list[float]:
+        p = _arr(v, 3)
+        return list(userframe.neu_from_enu(p, home_ned))
+
+    est, tru, att, att_t, rp, ry, uc, ua, ad, dt, dtau = ([] for _ in range(11))
+    aux: dict[str, list] = {}
+    nn: dict[str, list] = {}
     sources: list[tuple[float, str]] = []
+    armed: list[tuple[float, bool]] = []
     events: list[tuple[float, str]] = []
-    for topic, d in read_jsonl(jsonl):
+    for topic, d in rows:
         t = d.get("t_s")
-        if t is None:
+        if not isinstance(t, (int, float)):
             continue
+        t = float(t) - t0
         if topic == "gs_event":
-            events.append((float(t), str(d.get("event", ""))))
+            events.append((t, str(d.get("event", ""))))
         elif topic == "state":
             e = d.get("estimate") or {}
-            est.append((t, _arr(e.get("position_m"), 3)))
-            eul.append((t, _arr(e.get("euler_rad"), 3)))
+            est.append((t, neu(e.get("position_m"))))
+            att.append((t, attitude_deg(e.get("euler_rad"))))
             if d.get("truth"):
-                tru.append((t, _arr(d["truth"].get("position_m"), 3)))
+                tru.append((t, neu(d["truth"].get("position_m"))))
+                att_t.append((t, attitude_deg(d["truth"].get("euler_rad"))))
+        elif topic == "status" and "armed" in d:
+            if not armed or armed[-1][1] != bool(d["armed"]):
+                armed.append((t, bool(d["armed"])))
         elif topic == "reference":
-            rp.append((t, _arr(d.get("position_m"), 3)))
-            ry.append((t, [d.get("yaw_rad") if d.get("yaw_rad") is not None else math.nan]))
+            rp.append((t, neu(d.get("position_m"))))
+            yaw = d.get("yaw_rad")
+            ry.append((t, [userframe.heading_deg(yaw) if yaw is not None else math.nan]))
             src = str(d.get("source", "?"))
             if not sources or sources[-1][1] != src:
                 sources.append((t, src))
@@ -90,27 +146,34 @@ def load_flight(jsonl: Path) -> Flight:
             ua.append((t, _arr(d.get("u_applied"), 4)))
             it = d.get("internals") or {}
             if "phi_d" in it or "theta_d" in it:
-                ad.append((t, [_num(it.get("phi_d")), _num(it.get("theta_d"))]))
+                des = attitude_deg([_num(it.get("phi_d")), _num(it.get("theta_d")), 0.0])
+                ad.append((t, des[:2]))
+            for k, v in it.items():
+                if k.startswith("lambda"):
+                    aux.setdefault(k, []).append((t, _arr(v if isinstance(v, list) else [v], 3)))
         elif topic == "observer":
             s = d.get("signals") or {}
             if "D_t_hat" in s:
-                dt.append((t, _arr(s["D_t_hat"], 3)))
+                dt.append((t, neu(s["D_t_hat"])))  # a vector in world ENU, not a position
             if "D_tau_hat" in s:
                 dtau.append((t, _arr(s["D_tau_hat"], 3)))
+            for k, v in s.items():
+                if "norm" in k.lower() and isinstance(v, (int, float)):
+                    nn.setdefault(k, []).append((t, [float(v)]))
     f = Flight(
-        est=_series(est),
-        truth=_series(tru),
-        euler=_series(eul),
-        ref_pos=_series(rp),
-        ref_yaw=_series(ry),
-        ref_source=sources or None,
-        u_cmd=_series(uc),
-        u_app=_series(ua),
-        att_d=_series(ad),
-        d_t=_series(dt),
-        d_tau=_series(dtau),
-        events=events,
-    )
+        est=_series(est), truth=_series(tru), att=_series(att), att_truth=_series(att_t),
+        ref_pos=_series(rp), ref_heading=_series(ry), ref_source=sources or None, armed=armed,
+        u_cmd=_series(uc), u_app=_series(ua), att_d=_series(ad), d_t=_series(dt),
+        d_tau=_series(dtau), events=events, t0_s=t0,
+        aux={k: s for k, v in aux.items() if (s := _series(v)) is not None},
+        nn={k: s for k, v in nn.items() if (s := _series(v)) is not None},
+        frame=userframe.FROM_HOME if home_ned is not None else userframe.FROM_ORIGIN,
+    )  # fmt: skip
+    if f.d_t is not None and home_ned is not None:  # a vector: home's offset does not apply
+        f.d_t.y = f.d_t.y + np.array([home_ned[0], home_ned[1], -home_ned[2]])
+    for s in (f.att, f.att_truth):
+        unwrap_deg(s, 2)
+    unwrap_deg(f.ref_heading, 0)
     f.pos, f.pos_source = (f.truth, "truth") if f.truth is not None else (f.est, "estimate")
     return f
 
@@ -122,21 +185,6 @@ def _num(v) -> float:
         return math.nan
 
 
-def positions_from_tlog(tlog: Path) -> Series | None:
-    """LOCAL_POSITION_NED of a tlog as world ENU positions over time_boot_ms (s)."""
-    from pymavlink import mavutil
-
-    mlog = mavutil.mavlink_connection(str(tlog), dialect="common")
-    rows = []
-    while True:
-        m = mlog.recv_match(type="LOCAL_POSITION_NED")
-        if m is None:
-            break
-        rows.append((m.time_boot_ms / 1000.0, list(frames.enu_to_ned((m.x, m.y, m.z)))))
-    mlog.close()
-    return _series(rows)  # enu_to_ned swaps x/y and negates z: it is its own inverse
-
-
 @dataclass
 class PlotResult:
     figures: list[Path]
@@ -144,20 +192,23 @@ class PlotResult:
     metrics_path: Path
 
 
-def resolve_log(log: Path) -> tuple[Path, Path | None]:
-    """OUT, OUT.tlog or OUT.telemetry.jsonl -> (jsonl, tlog or None)."""
+def resolve_log(log: Path) -> tuple[Path | None, Path | None]:
+    """OUT, OUT.tlog or OUT.telemetry.jsonl -> (jsonl or None, tlog or None); a tlog alone
+    (MAVProxy's `mav.tlog`, a `--no-zenoh` recording) is a recording too."""
     s = str(log)
     for suffix in (".telemetry.jsonl", ".tlog"):
         if s.endswith(suffix):
             s = s[: -len(suffix)]
     jsonl, tlog = Path(s + ".telemetry.jsonl"), Path(s + ".tlog")
-    if not jsonl.exists():
-        raise UsageError(f"{jsonl}: no such recording (give OUT, OUT.tlog or OUT.telemetry.jsonl)")
-    return jsonl, tlog if tlog.exists() else None
+    if not jsonl.exists() and not tlog.exists():
+        raise UsageError(
+            f"{log}: no such recording (give OUT, OUT.tlog, OUT.telemetry.jsonl or any tlog)"
+        )
+    return (jsonl if jsonl.exists() else None), (tlog if tlog.exists() else None)
 
 
 def tracking_error(f: Flight) -> Series | None:
-    """|position - reference| at the position samples within the reference's time span."""
+    """position - reference at the position samples within the reference's time span."""
     if f.pos is None or f.ref_pos is None or len(f.ref_pos.t) < 2:
         return None
     t = f.pos.t
@@ -169,29 +220,58 @@ def tracking_error(f: Flight) -> Series | None:
     return Series(t, f.pos.y[keep] - ref)
 
 
-GENERIC_SOURCES = ("AUTO.TRAJECTORY", "AUTO.MISSION", "trajectory", "mission")
+SEGMENT_NAMES = {"AUTO.TAKEOFF": "takeoff", "AUTO.LOITER": "hold", "AUTO.LAND": "land",
+                 "AUTO.RTL": "rtl", "AUTO.MISSION": "mission", "OFFBOARD": "offboard",
+                 "AUTO.TRAJECTORY": "trajectory", "POSCTL": "position", "ALTCTL": "altitude",
+                 "trajectory": "trajectory", "mission": "mission"}  # fmt: skip
+GOTO_MOVE_M = 0.5  # a hold whose setpoint moved more than this is a goto (DO_REPOSITION)
 
 
-def segments(f: Flight) -> list[tuple[str, float, float]]:
-    """(name, t0, t1) of each stretch of one reference source. A generic source (a
-    trajectory mode) takes the name of the operator's latest `trajectory NAME` mark before it,
-    when the recording has one (`gs demo` writes them)."""
-    if not f.ref_source or f.ref_pos is None:
-        return []
-    out = []
-    t_end = float(f.ref_pos.t[-1])
-    for i, (t0, name) in enumerate(f.ref_source):
-        t1 = f.ref_source[i + 1][0] if i + 1 < len(f.ref_source) else t_end
-        if t1 > t0:
-            out.append((_segment_name(f.events, name, t0), float(t0), float(t1)))
+def armed_spans(f: Flight, t_end: float) -> list[tuple[float, float]]:
+    """(t0, t1) while armed; no armed state in the recording: the whole of it."""
+    if not f.armed:
+        return [(0.0, t_end)]
+    out, start = [], None
+    for t, a in f.armed:
+        if a and start is None:
+            start = t
+        elif not a and start is not None:
+            out.append((start, t))
+            start = None
+    if start is not None:
+        out.append((start, t_end))
     return out
 
 
-def _segment_name(events: list[tuple[float, str]], name: str, t0: float) -> str:
-    if name not in GENERIC_SOURCES:
-        return name
-    marks = [e for t, e in events if t <= t0 + 0.5 and e.startswith("trajectory ")]
-    return marks[-1].split(" ", 1)[1] if marks else name
+def segments(f: Flight) -> list[tuple[str, str, float, float]]:
+    """(name, mode, t0, t1) of each stretch of one mode while armed (module docstring)."""
+    if not f.ref_source:
+        return []
+    ends = [s.t[-1] for s in (f.ref_pos, f.pos, f.u_app) if s is not None and len(s.t)]
+    t_end = float(max(ends)) if ends else f.ref_source[-1][0]
+    spans = armed_spans(f, t_end)
+    out = []
+    for i, (a, mode) in enumerate(f.ref_source):
+        b = f.ref_source[i + 1][0] if i + 1 < len(f.ref_source) else t_end
+        for s0, s1 in spans:
+            t0, t1 = max(a, s0), min(b, s1)
+            if t1 > t0:
+                out.append((_segment_name(f, mode, t0, t1), mode, float(t0), float(t1)))
+    return out
+
+
+def _segment_name(f: Flight, mode: str, t0: float, t1: float) -> str:
+    name = SEGMENT_NAMES.get(mode, mode.removeprefix("AUTO.").lower())
+    if name == "trajectory":
+        marks = [e for t, e in f.events if t <= t0 + 0.5 and e.startswith("trajectory ")]
+        return marks[-1] if marks else name
+    if name == "hold" and f.ref_pos is not None:
+        w = (f.ref_pos.t >= t0) & (f.ref_pos.t <= t1)
+        r = f.ref_pos.y[w]
+        r = r[np.all(np.isfinite(r), axis=1)]
+        if len(r) and float(np.linalg.norm(r.max(axis=0) - r.min(axis=0))) > GOTO_MOVE_M:
+            return "goto"
+    return name
 
 
 def _metrics_window(f: Flight, err: Series | None, t0: float, t1: float) -> dict:
@@ -219,14 +299,20 @@ def _metrics_window(f: Flight, err: Series | None, t0: float, t1: float) -> dict
 
 def compute_metrics(f: Flight) -> dict:
     err = tracking_error(f)
-    t0 = float(f.ref_pos.t[0]) if f.ref_pos is not None else 0.0
-    t1 = float(f.ref_pos.t[-1]) if f.ref_pos is not None else 0.0
+    segs = segments(f)
+    if segs:  # the flight: first armed segment to the last
+        t0, t1 = segs[0][2], segs[-1][3]
+    else:
+        t0 = float(f.ref_pos.t[0]) if f.ref_pos is not None else 0.0
+        t1 = float(f.ref_pos.t[-1]) if f.ref_pos is not None else 0.0
     out = {
         "position_source": f.pos_source,
-        "frame": "world ENU (x east, y north, z up), m",
+        "frame": f"{f.frame} (N, E, U), m; t from the recording's start, s",
+        "recording_t0_s": round(f.t0_s, 3),
         "flight": _metrics_window(f, err, t0, t1),
         "segments": [
-            {"source": name, **_metrics_window(f, err, a, b)} for name, a, b in segments(f)
+            {"name": name, "source": mode, **_metrics_window(f, err, a, b)}
+            for name, mode, a, b in segs
         ],
     }
     if f.truth is not None and f.est is not None and len(f.truth.t) == len(f.est.t):
@@ -237,21 +323,17 @@ def compute_metrics(f: Flight) -> dict:
     return out
 
 
-def _short(name: str) -> str:
-    return name.removeprefix("AUTO.").lower()
-
-
 def metrics_table(metrics: dict, min_s: float = 3.0):
     """The flight and its segments of at least min_s (all of them are in the JSON)."""
     from rich.table import Table
 
     t = Table(title=f"tracking error of the {metrics.get('position_source')} position, m")
-    for c in ("segment", "T s", "RMSE x y z", "RMS|e|", "max|e|", "sat% u1-u4"):
+    for c in ("segment", "T s", "RMSE N E U", "RMS|e|", "max|e|", "sat% u1-u4"):
         t.add_column(c, justify="right", no_wrap=True)
-    segs = [(s["source"], s) for s in metrics["segments"] if s.get("duration_s", 0) >= min_s]
+    segs = [(s["name"], s) for s in metrics["segments"] if s.get("duration_s", 0) >= min_s]
     for name, m in [("flight", metrics["flight"]), *segs]:
         t.add_row(
-            _short(name),
+            name,
             f"{m.get('duration_s', 0):.1f}",
             " ".join(f"{v:.3f}" for v in m.get("rmse_m", [])) or "-",
             f"{m['rms_norm_m']:.3f}" if "rms_norm_m" in m else "-",
@@ -261,155 +343,35 @@ def metrics_table(metrics: dict, min_s: float = 3.0):
     return t
 
 
-# --- figures ------------------------------------------------------------------------------
-def _shade(ax, segs: list[tuple[str, float, float]], label: bool = False) -> None:
-    colours = ["#f2f2f2", "#e0ecf8"]
-    span = (segs[-1][2] - segs[0][1]) if segs else 1.0
-    for i, (name, a, b) in enumerate(segs):
-        ax.axvspan(a, b, color=colours[i % 2], zorder=0, lw=0)
-        if label and (b - a) > 0.08 * span:  # short stretches stay unlabelled
-            ax.text((a + b) / 2, 1.0, _short(name), transform=ax.get_xaxis_transform(), ha="center",
-                    va="bottom", fontsize=7, color="0.35")  # fmt: skip
-
-
-def _robust_ylim(ax, data: np.ndarray, keep: tuple[float, float] | None = None) -> None:
-    """Zoom on the bulk of the data when a few samples (ground contact at touch-down, the
-    first transient) would flatten everything else; `keep` (the saturation lines) always
-    stays in view. The metrics still count every sample."""
-    v = np.ravel(data)
-    v = v[np.isfinite(v)]
-    if v.size < 10:
-        return
-    lo, hi = np.percentile(v, [0.5, 99.5])
-    if keep is not None:
-        lo, hi = min(lo, keep[0]), max(hi, keep[1])
-    if v.max() - v.min() > 1.5 * max(hi - lo, 1e-9):
-        pad = 0.1 * max(hi - lo, 1e-3)
-        ax.set_ylim(lo - pad, hi + pad)
-        ax.text(0.005, 0.02, "y zoomed on 99 % of samples", transform=ax.transAxes,
-                fontsize=6, color="0.4")  # fmt: skip
-
-
-def plot_log(log: Path, out_dir: Path | None = None) -> PlotResult:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot_log(log: Path, out_dir: Path | None = None, scenario: Path | None = None) -> PlotResult:
+    """Figures + metrics of a recording (resolve_log). scenario: the simplant scenario TOML
+    the flight ran (default: scenario.toml beside the recording, as `gs demo` writes it),
+    for the true disturbance on the observer figure."""
+    from groundstation import plot_figures, plot_tlog
 
     jsonl, tlog = resolve_log(log)
-    f = load_flight(jsonl)
-    if f.pos is None and tlog is not None:
-        f.pos = f.est = positions_from_tlog(tlog)
+    home = plot_tlog.home_ned(tlog) if tlog is not None else None
+    if jsonl is not None:
+        f = load_flight(jsonl, home)
+        base = str(jsonl)[: -len(".telemetry.jsonl")]
+    else:
+        assert tlog is not None
+        f = plot_tlog.load_tlog(tlog)
+        base = str(tlog)[: -len(".tlog")]
+    if f.pos is None and tlog is not None and jsonl is not None:
+        g = plot_tlog.load_tlog(tlog)
+        f.pos = f.est = g.est
         f.pos_source = "estimate (tlog LOCAL_POSITION_NED)"
+    src = jsonl or tlog
     if f.pos is None and f.ref_pos is None and f.u_app is None:
-        raise UsageError(f"{jsonl}: no state, reference or control samples to plot")
-    base = str(jsonl)[: -len(".telemetry.jsonl")]
+        raise UsageError(f"{src}: no state, reference or control samples to plot")
     out_dir = out_dir or Path(base).parent
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = Path(base).name
-    segs = segments(f)
-    figs: list[Path] = []
-
-    def save(fig, name: str) -> None:
-        p = out_dir / f"{stem}_{name}.png"
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        figs.append(p)
-
-    # tracking per axis
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for i, ax in enumerate(axes):
-        _shade(ax, segs, label=i == 0)
-        if f.ref_pos is not None:
-            ax.plot(f.ref_pos.t, f.ref_pos.y[:, i], "k--", lw=1.2, label="reference")
-        if f.truth is not None:
-            ax.plot(f.truth.t, f.truth.y[:, i], "C0", lw=1.0, label="true")
-        if f.est is not None:
-            ax.plot(f.est.t, f.est.y[:, i], "C1", lw=0.8, alpha=0.8, label="estimate")
-        ax.set_ylabel(f"{'xyz'[i]} ({['east', 'north', 'up'][i]}) [m]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Position tracking (world ENU)")
-    fig.tight_layout()
-    save(fig, "tracking")
-
-    # attitude
-    if f.euler is not None:
-        fig, axes = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
-        names = ["phi (roll)", "theta (pitch)", "psi (yaw)"]
-        for i, ax in enumerate(axes):
-            _shade(ax, segs, label=i == 0)
-            ax.plot(f.euler.t, np.degrees(f.euler.y[:, i]), "C0", lw=1.0, label="estimate")
-            if i < 2 and f.att_d is not None:
-                ax.plot(f.att_d.t, np.degrees(f.att_d.y[:, i]), "k--", lw=1.0, label="desired")
-            if i == 2 and f.ref_yaw is not None:
-                ax.plot(f.ref_yaw.t, np.degrees(f.ref_yaw.y[:, 0]), "k--", lw=1.0, label="desired")
-            ax.set_ylabel(f"{names[i]} [deg]")
-            ax.grid(alpha=0.3)
-        axes[0].legend(loc="upper right", fontsize=8)
-        axes[-1].set_xlabel("t [s]")
-        fig.suptitle("Attitude (Euler ZYX of R_b^e)")
-        fig.tight_layout()
-        save(fig, "attitude")
-
-    # error norm (log)
-    err = tracking_error(f)
-    if err is not None:
-        fig, ax = plt.subplots(figsize=(8, 3.5))
-        _shade(ax, segs, label=True)
-        n = np.linalg.norm(err.y, axis=1)
-        ax.semilogy(err.t, np.maximum(n, 1e-5), "C3", lw=1.0)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("|p - p_d| [m]")
-        ax.set_title(f"Tracking error norm ({f.pos_source} position)", fontsize=10, pad=14)
-        ax.grid(alpha=0.3, which="both")
-        fig.tight_layout()
-        save(fig, "error")
-
-    # inputs with saturation lines
-    if f.u_app is not None:
-        fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
-        labels = ["u1 thrust [N]", "u2", "u3", "u4"]
-        for i, ax in enumerate(axes):
-            _shade(ax, segs, label=i == 0)
-            if f.u_cmd is not None:
-                uc = np.clip(f.u_cmd.y[:, i], -30, 30)  # keep a wild transient on the page
-                ax.plot(f.u_cmd.t, uc, "0.6", lw=0.8, label="commanded (clipped at 30)")
-            ax.plot(f.u_app.t, f.u_app.y[:, i], "C0", lw=1.0, label="applied")
-            if i > 0 and f.u_cmd is not None:
-                _robust_ylim(ax, f.u_cmd.y[:, i], (-wire.MOMENT_MAX, wire.MOMENT_MAX))
-            if i == 0:
-                ax.axhline(wire.THRUST_MAX_N, color="r", ls=":", lw=1.0, label="9 N limit")
-                ax.axhline(0.0, color="r", ls=":", lw=1.0)
-            else:
-                for s in (-1, 1):
-                    ax.axhline(s * wire.MOMENT_MAX, color="r", ls=":", lw=1.0)
-            ax.set_ylabel(labels[i])
-            ax.grid(alpha=0.3)
-        axes[0].legend(loc="upper right", fontsize=8)
-        axes[-1].set_xlabel("t [s]")
-        fig.suptitle("Control inputs: commanded vs applied (limits dotted: 9 N, 8 N·m)")
-        fig.tight_layout()
-        save(fig, "inputs")
-
-    # observer estimates
-    if f.d_t is not None or f.d_tau is not None:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-        for ax, s, name in ((axes[0], f.d_t, "D_t_hat [m/s^2]"), (axes[1], f.d_tau, "D_tau_hat")):
-            _shade(ax, segs, label=ax is axes[0])
-            if s is not None:
-                for i in range(3):
-                    ax.plot(s.t, s.y[:, i], lw=1.0, label="xyz"[i])
-                _robust_ylim(ax, s.y)
-            ax.set_ylabel(name)
-            ax.grid(alpha=0.3)
-            ax.legend(loc="upper right", fontsize=8)
-        axes[-1].set_xlabel("t [s]")
-        fig.suptitle("Observer estimates of the lumped disturbance (D + Delta - NN)")
-        fig.tight_layout()
-        save(fig, "observer")
-
+    if scenario is None and (Path(base).parent / "scenario.toml").exists():
+        scenario = Path(base).parent / "scenario.toml"
+    truth_d = plot_figures.true_disturbance(scenario, f) if scenario is not None else None
+    figs = plot_figures.draw_all(f, segments(f), tracking_error(f), out_dir, stem, truth_d)
     metrics = compute_metrics(f)
     metrics["figures"] = [str(p) for p in figs]
     mpath = out_dir / f"{stem}_metrics.json"

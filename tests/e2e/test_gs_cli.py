@@ -228,7 +228,7 @@ def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
     assert circle, metrics["segments"]
     # a 1 m circle in 6 s (1 m/s, 1.1 m/s^2) in calm air: the tracking error stays small
     assert circle[0]["max_norm_m"] < 0.3
-    assert len(list((tmp_path / "fig").glob("*.png"))) == 5
+    assert len(list((tmp_path / "fig").glob("*.png"))) >= 6  # tracking ... path3d
 
 
 def test_watch_shows_live_telemetry(stack) -> None:

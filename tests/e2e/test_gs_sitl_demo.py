@@ -86,10 +86,11 @@ def test_demo_writes_a_complete_run_folder(tmp_path) -> None:
     for f in ("flight.tlog", "flight.telemetry.jsonl", "summary.json", "flight_metrics.json"):
         assert (run / f).stat().st_size > 0, f
     pngs = sorted(p.name.removeprefix("flight_") for p in run.glob("*.png"))
-    assert pngs == ["attitude.png", "error.png", "inputs.png", "observer.png", "tracking.png"]
+    kinds = ["attitude", "error", "inputs", "observer", "path3d", "tracking"]
+    assert set(pngs) >= {f"{k}.png" for k in kinds}, pngs
     m = json.loads((run / "flight_metrics.json").read_text())
-    segs = {s["source"]: s for s in m["segments"]}
-    assert {"paper", "circle"} <= set(segs), list(segs)
+    segs = {s["name"].removeprefix("trajectory "): s for s in m["segments"]}
+    assert {"paper", "circle", "takeoff", "land"} <= set(segs), list(segs)
     # the paper trajectory's nominal 20 s; tracked under the paper's disturbances
     assert segs["paper"]["duration_s"] == pytest.approx(20.0, abs=0.5)
     assert segs["paper"]["rms_norm_m"] < 0.15 and segs["circle"]["rms_norm_m"] < 0.15
