@@ -225,6 +225,7 @@ SEGMENT_NAMES = {"AUTO.TAKEOFF": "takeoff", "AUTO.LOITER": "hold", "AUTO.LAND": 
                  "AUTO.TRAJECTORY": "trajectory", "POSCTL": "position", "ALTCTL": "altitude",
                  "trajectory": "trajectory", "mission": "mission"}  # fmt: skip
 GOTO_MOVE_M = 0.5  # a hold whose setpoint moved more than this is a goto (DO_REPOSITION)
+GOTO_SETTLE_S = 1.0
 
 
 def armed_spans(f: Flight, t_end: float) -> list[tuple[float, float]]:
@@ -266,7 +267,9 @@ def _segment_name(f: Flight, mode: str, t0: float, t1: float) -> str:
         marks = [e for t, e in f.events if t <= t0 + 0.5 and e.startswith("trajectory ")]
         return marks[-1] if marks else name
     if name == "hold" and f.ref_pos is not None:
-        w = (f.ref_pos.t >= t0) & (f.ref_pos.t <= t1)
+        # from GOTO_SETTLE_S on: a hold re-references once as it begins (the end of a
+        # trajectory, the current position), which is no goto
+        w = (f.ref_pos.t >= t0 + GOTO_SETTLE_S) & (f.ref_pos.t <= t1)
         r = f.ref_pos.y[w]
         r = r[np.all(np.isfinite(r), axis=1)]
         if len(r) and float(np.linalg.norm(r.max(axis=0) - r.min(axis=0))) > GOTO_MOVE_M:
@@ -307,7 +310,7 @@ def compute_metrics(f: Flight) -> dict:
         t1 = float(f.ref_pos.t[-1]) if f.ref_pos is not None else 0.0
     out = {
         "position_source": f.pos_source,
-        "frame": f"{f.frame} (N, E, U), m; t from the recording's start, s",
+        "frame": f"{f.frame}, m; t from the recording's start, s",
         "recording_t0_s": round(f.t0_s, 3),
         "flight": _metrics_window(f, err, t0, t1),
         "segments": [

@@ -212,10 +212,10 @@ def _observer(plt, f, segs, save, truth_d) -> None:
             for i in range(3):
                 ax.plot(s.t, s.y[:, i], f"C{i}", lw=1.0, label=f"{comps[i]} estimate")
             _robust_ylim(ax, s.y)
-        if truth_d is not None:
+        if truth_d is not None:  # on top, black: the paper's D is the same on every axis
             for i in range(3):
-                ax.plot(truth_d[0], truth_d[k][:, i], f"C{i}", lw=0.8, ls=":",
-                        label=f"{comps[i]} true D" if i == 0 or s is None else None)  # fmt: skip
+                ax.plot(truth_d[0], truth_d[k][:, i], "k", lw=1.3, ls=":", zorder=4,
+                        label="true D (scenario)" if i == 0 else None)  # fmt: skip
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=4)

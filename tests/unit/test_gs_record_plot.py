@@ -96,14 +96,15 @@ def test_plot_time_from_the_start_disarmed_is_no_segment_internals(tmp_path) -> 
 
 
 def test_a_hold_whose_setpoint_moves_is_a_goto() -> None:
-    f = plot.Flight(ref_source=[(0.0, "AUTO.LOITER"), (5.0, "AUTO.LOITER "), (9.0, "AUTO.LAND")])
-    t = np.linspace(0, 10, 101)
-    y = np.zeros((101, 3))
-    y[50:90, 0] = np.linspace(0, 3, 40)  # 3 m north between 5 and 9 s
+    modes = ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.LOITER ", "AUTO.LAND"]
+    f = plot.Flight(ref_source=list(zip([0.0, 2.0, 5.0, 8.0, 12.0], modes, strict=True)))
+    f.ref_source[3] = (8.0, "AUTO.LOITER")  # two holds back to back (ids differ above)
+    t = np.linspace(0, 14, 1401)
+    y = np.zeros((1401, 3))
+    y[t >= 5.0, 2] = 2.0  # 5..8 s: a hold re-referenced once as it begins: no goto
+    y[t >= 8.0, 0] = np.clip((t[t >= 8.0] - 8.0), 0.0, 3.0)  # 8..12 s: 3 m north: a goto
     f.ref_pos = plot.Series(t, y)
-    f.ref_source[1] = (5.0, "AUTO.LOITER")
-    f.ref_source.insert(1, (4.99, "AUTO.TAKEOFF"))
-    assert [n for n, *_ in plot.segments(f)] == ["hold", "takeoff", "goto", "land"]
+    assert [n for n, *_ in plot.segments(f)] == ["hold", "takeoff", "hold", "goto", "land"]
 
 
 def _tlog(path) -> None:
