@@ -29,7 +29,8 @@ FRAME_HELP = "X north, Y east in metres from home; Z up, metres above home"
 
 app = typer.Typer(
     name="gs",
-    help="quadsil ground station: command a MAVLink vehicle (PX4 dialect), record, watch and "
+    help="quadsil ground station: command a MAVLink vehicle (PX4 or ArduPilot dialect, from its "
+    "HEARTBEAT), record, watch and "
     "plot its flights, and run the SIL stack. Positions: " + FRAME_HELP + ".",
     no_args_is_help=True,
     add_completion=False,

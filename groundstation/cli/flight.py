@@ -65,6 +65,8 @@ def trajectory(
     the current state without a jump. 'waypoints FILE' uploads a mission of NAV_WAYPOINT items
     (lines 'north east up [yaw_deg]', m from home) and starts it: it is flown as one smooth
     trajectory. --wait shows a progress bar until the vehicle is back in AUTO.LOITER.
+    A vehicle without MAV_CMD_USER_1 (PX4, ArduPilot) gets the shape streamed from gs as
+    OFFBOARD / GUIDED setpoints: gs then runs until it is done, and prints its tracking.
     """
     from groundstation import commands, mission
 
@@ -94,25 +96,38 @@ def trajectory(
             done_mode = "AUTO.LOITER"
         else:
             commands.start_trajectory(lk, req)
-            done_mode = "AUTO.LOITER"
-        out.print(f"trajectory {name} started")
-        if wait:
-            follow(lk, done_mode)
+            done_mode = None
+        if lk.streamer is not None:
+            out.print(
+                f"trajectory {name} streamed from gs (the vehicle has no onboard "
+                "trajectory command): gs must run until it is done"
+            )
+        else:
+            out.print(f"trajectory {name} started")
+        if wait or lk.streamer is not None:
+            follow(lk, done_mode, bar=wait)
 
     with_link(ctx, run)
 
 
-def follow(lk: VehicleLink, done_mode: str) -> None:
+def follow(lk: VehicleLink, done_mode: str | None, bar: bool = True) -> None:
     from rich.progress import Progress
 
     from groundstation import commands
 
-    with Progress(console=err, transient=False) as prog:
+    with Progress(console=err, transient=False, disable=not bar) as prog:
         task = prog.add_task("flying", total=1.0)
         commands.wait_trajectory(
             lk, max(600.0, lk.timeout_s), lambda p: prog.update(task, completed=p), done_mode
         )
-    out.print("trajectory done")
+    tr = lk.last_tracking
+    if tr is not None:
+        out.print(
+            f"trajectory done (tracking error p50 {tr['p50_m']:.2f} m, p95 {tr['p95_m']:.2f} m, "
+            f"max {tr['max_m']:.2f} m over {tr['n']} samples)"
+        )
+    else:
+        out.print("trajectory done")
 
 
 @app.command()

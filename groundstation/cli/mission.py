@@ -76,6 +76,6 @@ def mission_start(
         lk.require(lk.command_long(commands.MAV_CMD_MISSION_START, [0, 0]), "mission start")
         out.print("mission started")
         if wait:
-            follow(lk, "AUTO.LOITER")
+            follow(lk, None)
 
     with_link(ctx, run)

@@ -8,8 +8,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from groundstation.cli.app import NEGATIVE_NUMBERS_OK, app, fail, out, with_link
-from groundstation.link import UsageError, VehicleLink
+from groundstation.cli.app import NEGATIVE_NUMBERS_OK, app, out, with_link
+from groundstation.link import VehicleLink
 
 
 @app.command()
@@ -96,7 +96,9 @@ def takeoff(
         float | None,
         typer.Argument(help="altitude above home, m [default: the vehicle's MIS_TAKEOFF_ALT]"),
     ] = None,
-    wait: Annotated[bool, typer.Option(help="wait until the climb is over (AUTO.LOITER)")] = False,
+    wait: Annotated[
+        bool, typer.Option(help="wait until the climb is over (PX4 AUTO.LOITER, ArduPilot 95 %)")
+    ] = False,
 ) -> None:
     """Take off (armed vehicle) and hold at ALT metres above home."""
     from groundstation import commands
@@ -138,17 +140,29 @@ def hold(ctx: typer.Context) -> None:
 @app.command()
 def mode(
     ctx: typer.Context,
-    name: Annotated[str, typer.Argument(help="PX4 mode name or alias (hold, land, offboard...)")],
+    name: Annotated[
+        str,
+        typer.Argument(
+            help="the vehicle's mode name (PX4 AUTO.LOITER, ArduPilot GUIDED...) or "
+            "an alias (hold, land, rtl, mission, offboard)"
+        ),
+    ],
 ) -> None:
-    """Set the flight mode (MAV_CMD_DO_SET_MODE, PX4 encoding)."""
+    """Set the flight mode (MAV_CMD_DO_SET_MODE in the vehicle's dialect: PX4 or ArduPilot).
+    A mode the vehicle does not have: exit 2."""
     from groundstation import commands
-    from quadsil import px4modes
 
-    try:
-        px4 = px4modes.lookup(name)
-    except KeyError as e:
-        raise fail(UsageError(str(e.args[0]))) from None
-    with_link(ctx, lambda lk: (commands.set_mode(lk, px4.name), out.print(f"mode {px4.name}")))
+    def run(lk: VehicleLink) -> None:
+        commands.set_mode(lk, name)
+        out.print(f"mode {commands.current_mode(lk)}")
+
+    with_link(ctx, run)
+
+
+@app.command()
+def rtl(ctx: typer.Context) -> None:
+    """Return to launch (PX4 AUTO.RTL, ArduPilot RTL)."""
+    mode(ctx, "rtl")
 
 
 @app.command(context_settings=NEGATIVE_NUMBERS_OK)
