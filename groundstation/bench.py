@@ -477,11 +477,14 @@ class _Floor:
         mod = "groundstation.benchfloor"
         rate, secs = f"{cfg.rate_hz:g}", f"{seconds:g}"
         self.cpu0 = benchfloor.read_cpu_times()
-        self.recv = Child([mod, "recv", str(port), rate, secs, str(out)],
-                          sched_preexec(cfg.autopilot_cpu, cfg.priority))
+        self.recv = Child(
+            [mod, "recv", str(port), rate, secs, str(out)],
+            sched_preexec(cfg.autopilot_cpu, cfg.priority),
+        )
         time.sleep(0.1)  # bound before the first send (a lost first datagram costs nothing)
-        self.send = Child([mod, "send", str(port), rate, secs],
-                          sched_preexec(cfg.plant_cpu, cfg.priority))
+        self.send = Child(
+            [mod, "send", str(port), rate, secs], sched_preexec(cfg.plant_cpu, cfg.priority)
+        )
         self.cyclic: subprocess.Popen | None = None
         if benchfloor.cyclictest_path():
             self.cyclic = subprocess.Popen(
@@ -1265,7 +1268,7 @@ def run_soak(cfg: SoakConfig, json_path: Path, command: str, progress=None) -> d
 
 
 # --------------------------------------------------------------------------------------------
-# `gs bench` (groundstation/cli.py parses, this runs)
+# `gs bench` (groundstation/cli/stack.py parses, this runs)
 # --------------------------------------------------------------------------------------------
 # Lockstep polling window (simplant/autopilot --spin-us) when each loop has its own CPU: a
 # loopback ping-pong costs ~14 us polled against ~90 us woken by select (docs/timing.md).

@@ -210,8 +210,9 @@ def steal_fraction(before: CpuTimes | None, after: CpuTimes | None) -> float | N
     return (after.steal - before.steal) / (after.total - before.total)
 
 
-def verdicts(ours: dict, probe: dict, events: Sequence[dict] | None = None,
-             dt_s: float | None = None) -> dict[str, dict]:
+def verdicts(
+    ours: dict, probe: dict, events: Sequence[dict] | None = None, dt_s: float | None = None
+) -> dict[str, dict]:
     """Per figure of the autopilot's period error, against the probe's.
 
     ``ours``/``probe``: {p50, p99, max, misses}. p50 and p99 are compared as statistics:
@@ -257,8 +258,9 @@ def cyclictest_path() -> str | None:
     return shutil.which("cyclictest")
 
 
-def cyclictest_args(rate_hz: float, seconds: float, cpu: int | None,
-                    priority: int | None) -> list[str]:
+def cyclictest_args(
+    rate_hz: float, seconds: float, cpu: int | None, priority: int | None
+) -> list[str]:
     """One thread at the loops' period, pinned and prioritised as they are, histogram to
     20 ms in 1 us bins, quiet (summary at the end)."""
     exe = cyclictest_path() or "cyclictest"
@@ -308,8 +310,9 @@ def _main(argv: list[str]) -> int:
         run_sender(int(argv[1]), float(argv[2]), float(argv[3]))
         return 0
     if len(argv) >= 5 and argv[0] == "recv":
-        Path(argv[4]).write_text(json.dumps(run_receiver(int(argv[1]), float(argv[2]),
-                                                         float(argv[3]))))
+        Path(argv[4]).write_text(
+            json.dumps(run_receiver(int(argv[1]), float(argv[2]), float(argv[3])))
+        )
         return 0
     print(__doc__.split("\n\n")[3], file=sys.stderr)
     return 2
@@ -317,4 +320,3 @@ def _main(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(_main(sys.argv[1:]))
-

@@ -17,9 +17,10 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from groundstation import userframe
 from groundstation.link import GsError, VehicleLink
 from groundstation.record import Recorder, TelemetrySubscriber
-from quadsil import wire
+from quadsil import frames, wire
 
 
 @contextlib.contextmanager
@@ -55,7 +56,7 @@ def run_record(
 ) -> tuple[int, int]:
     """Record until duration_s, Ctrl-C or SIGTERM. Returns (MAVLink messages, samples)."""
     lk = VehicleLink(opts.link, opts.sysid, opts.timeout)
-    rec = Recorder(out_prefix)
+    rec = Recorder(out_prefix, telemetry=zenoh)
     lk.listeners.append(rec.on_mavlink)
     sub = None
     try:
@@ -63,7 +64,8 @@ def run_record(
             sub = _subscriber(opts, rec.on_sample)
         lk.wait_heartbeat()
         if console is not None:
-            console.print(f"recording to {rec.tlog_path} and {rec.jsonl_path} (Ctrl-C stops)")
+            to = " and ".join(str(p) for p in (rec.tlog_path, rec.jsonl_path) if p)
+            console.print(f"recording to {to} (Ctrl-C stops)")
         end = math.inf if duration_s is None else time.monotonic() + duration_s
         with sigterm_as_interrupt(), contextlib.suppress(KeyboardInterrupt):
             while time.monotonic() < end:
@@ -77,6 +79,18 @@ def run_record(
 
 
 # --- the live view ----------------------------------------------------------------------
+# Wall-clock ages (gs is a viewer: links to the outside world live on the wall clock). The
+# slowest topic, `status`, comes at 2 Hz: 2 s without any sample is four missed ones.
+STALE_S = 2.0
+AGE_OUT_S = 10.0  # a vehicle silent this long leaves the view (zenoh's own lease is 10 s)
+
+
+def _stale_text(age_s: float | None) -> Text | None:
+    if age_s is None or age_s < STALE_S:
+        return None
+    return Text(f"STALE: no telemetry for {age_s:.1f} s (vehicle gone?)", style="bold red")
+
+
 def _f(v, digits: int = 2) -> str:
     if v is None:
         return "-"
@@ -114,19 +128,20 @@ def render(latest: dict[str, dict], rates: dict[str, float]) -> Group:
         f"{'lockstep' if sts.get('lockstep') else 'real time'}",
         style="bold",
     )
-    pos = (st.get("estimate") or {}).get("position_m")
-    rpos = ref.get("position_m")
-    t = Table(title="tracking (world ENU, m)", expand=False)
+    frame, home = view_frame(sts)
+    pos = _neu((st.get("estimate") or {}).get("position_m"), home)
+    rpos = _neu(ref.get("position_m"), home)
+    t = Table(title=f"tracking ({frame}, m)", expand=False)
     for c in ("axis", "position", "reference", "error"):
         t.add_column(c, justify="right")
-    for i, ax in enumerate("xyz"):
+    for i, ax in enumerate("NEU"):
         p = pos[i] if pos and pos[i] is not None else None
         r = rpos[i] if rpos and rpos[i] is not None else None
         e = None if p is None or r is None else p - r
         t.add_row(ax, _f(p), _f(r), _f(e, 3))
     if pos and rpos and None not in pos and None not in rpos:
         t.add_row("|e|", "", ref.get("source", ""), _f(math.dist(pos, rpos), 3))
-    u = Table(title="inputs (applied; limits u1 [0, 9] N, |u2..u4| <= 8)")
+    u = Table(title="inputs (u1 N in [0, 9], u2..u4 N·m within ±8)")
     for c in ("input", "commanded", "applied", "gauge"):
         u.add_column(c, justify="right")
     uc = ctl.get("u_commanded") or [None] * 4
@@ -146,6 +161,22 @@ def render(latest: dict[str, dict], rates: dict[str, float]) -> Group:
     tm.add_row("late", str(tim.get("late_iterations", "-")), "", "")
     rt = Text("samples/s: " + "  ".join(f"{k} {v:.0f}" for k, v in sorted(rates.items())))
     return Group(head, t, u, o, tm, rt)
+
+
+def view_frame(status: dict) -> tuple[str, tuple[float, float, float] | None]:
+    """(the frame's name, home in local NED or None). The telemetry is world ENU from the
+    local origin; a `status.home_m` (world ENU, when the autopilot publishes it) makes the
+    view N E U from home, as `gs status` and every command."""
+    h = status.get("home_m")
+    if isinstance(h, list) and len(h) == 3 and None not in h:
+        return userframe.FROM_HOME, frames.enu_to_ned(h)
+    return userframe.FROM_ORIGIN, None
+
+
+def _neu(p_enu, home_ned) -> list | None:
+    if not p_enu or len(p_enu) != 3 or None in p_enu:
+        return None
+    return list(userframe.neu_from_enu(p_enu, home_ned))
 
 
 # --- several vehicles --------------------------------------------------------------------
@@ -168,8 +199,9 @@ def fleet_row(sysid: int, latest: dict[str, dict]) -> list[str]:
     ctl = latest.get("control", {})
     tim = latest.get("timing", {})
     # the reference's `source` is the mode that produced it: the mode column says it
-    pos = (st.get("estimate") or {}).get("position_m")
-    rpos = ref.get("position_m")
+    _, home = view_frame(sts)
+    pos = _neu((st.get("estimate") or {}).get("position_m"), home)
+    rpos = _neu(ref.get("position_m"), home)
     err = None
     if pos and rpos and None not in pos and None not in rpos:
         err = math.dist(pos, rpos)
@@ -188,26 +220,52 @@ def fleet_row(sysid: int, latest: dict[str, dict]) -> list[str]:
     ]
 
 
-FLEET_COLUMNS = ("sysid", "t s", "mode", "armed", "est.", "position x y z m", "|e| m", "u1 N",
+FLEET_COLUMNS = ("sysid", "t s", "mode", "armed", "est.", "position N E U m", "|e| m", "u1 N",
                  "late")  # fmt: skip
 
 
-def render_fleet(latest: Latest, rates: dict[int, float]) -> Group:
-    """Every vehicle heard, one row per sysid (sorted), and its sample rate."""
-    t = Table(title=f"{len(latest)} vehicles (ENU, each in its own local frame)")
-    for c in (*FLEET_COLUMNS, "msg/s"):
+def render_fleet(
+    latest: Latest, rates: dict[int, float], ages: dict[int, float] | None = None
+) -> Group:
+    """Every vehicle heard, one row per sysid (sorted), its sample rate and, when it has been
+    silent for STALE_S (ages: sysid -> wall seconds since its last sample), STALE."""
+    ages = ages or {}
+    frames_seen = {view_frame(v.get("status", {}))[0] for v in latest.values()}
+    t = Table(title=f"{len(latest)} vehicles ({' / '.join(sorted(frames_seen))}, each its own)")
+    for c in (*FLEET_COLUMNS, "msg/s", "link"):
         t.add_column(c, justify="right")
     for sysid in sorted(latest):
-        t.add_row(*fleet_row(sysid, latest[sysid]), f"{rates.get(sysid, 0.0):.0f}")
+        stale = _stale_text(ages.get(sysid))
+        link = Text(f"STALE {ages[sysid]:.0f} s", style="bold red") if stale else Text("ok")
+        t.add_row(*fleet_row(sysid, latest[sysid]), f"{rates.get(sysid, 0.0):.0f}", link)
     return Group(t)
 
 
-def render_any(latest: Latest, rates: dict[int, dict[str, float]]) -> Group:
-    """One vehicle: the full view (with its sysid); several: the fleet table."""
+def render_any(
+    latest: Latest, rates: dict[int, dict[str, float]], ages: dict[int, float] | None = None
+) -> Group:
+    """One vehicle: the full view (with its sysid, and a STALE line when silent); several:
+    the fleet table; none left (all aged out): a line saying so."""
+    ages = ages or {}
+    if not latest:
+        return Group(Text(f"no vehicle heard for {AGE_OUT_S:g} s or more (waiting)", "bold red"))
     if len(latest) == 1:
         ((sysid, one),) = latest.items()
-        return Group(Text(f"vehicle {sysid}", style="bold"), render(one, rates.get(sysid, {})))
-    return render_fleet(latest, {s: sum(r.values()) for s, r in rates.items()})
+        parts = [Text(f"vehicle {sysid}", style="bold")]
+        stale = _stale_text(ages.get(sysid))
+        if stale is not None:
+            parts.append(stale)
+        return Group(*parts, render(one, rates.get(sysid, {})))
+    return render_fleet(latest, {s: sum(r.values()) for s, r in rates.items()}, ages)
+
+
+def age_out(latest: Latest, seen: dict[int, float], now: float) -> dict[int, float]:
+    """Drop the vehicles silent for AGE_OUT_S (seen: sysid -> wall time of its last sample);
+    returns the ages of those left."""
+    for sysid in [s for s, t in seen.items() if now - t >= AGE_OUT_S]:
+        latest.pop(sysid, None)
+        seen.pop(sysid)
+    return {s: now - t for s, t in seen.items()}
 
 
 def watch_endpoints(opts, vehicles: int) -> list[str]:
@@ -231,6 +289,7 @@ def run_watch(
     which = "*" if all_vehicles else str(opts.sysid)
     sub = _subscriber(opts, sysid=which, connect=watch_endpoints(opts, vehicles))
     latest: Latest = {}
+    seen: dict[int, float] = {}  # sysid -> wall time of its last sample
     counts: dict[int, dict[str, int]] = {}
     rates: dict[int, dict[str, float]] = {}
     total = 0
@@ -240,27 +299,33 @@ def run_watch(
         if k is None:
             return False
         latest.setdefault(k[0], {})[k[1]] = doc
+        seen[k[0]] = time.monotonic()
         return True
 
     try:
         t0 = time.monotonic()
         end = math.inf if duration_s is None else t0 + duration_s
+        # One deadline for the first sample (the query and the wait after it), so the
+        # message below states the wait that really happened.
+        first_by = min(end, t0 + opts.timeout)
         # Whatever exists already (the autopilot's queryable), so the first screen is full.
         with contextlib.suppress(Exception):
-            for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{which}/*", 1.0):
+            for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{which}/*", min(1.0, opts.timeout)):
                 put(key, doc)
+        while not latest and time.monotonic() < first_by:
+            item = sub.get(max(0.01, first_by - time.monotonic()))
+            if item is not None:
+                put(*item)
         if not latest:
-            first = sub.get(min(opts.timeout, max(0.1, end - time.monotonic())))
-            if first is None or not put(*first):
-                who = "any vehicle" if all_vehicles else f"sysid {opts.sysid}"
-                raise GsError(
-                    f"no telemetry on zenoh for {who} within {opts.timeout:g} s "
-                    "(autopilot running? --zenoh-connect?)"
-                )
+            who = "any vehicle" if all_vehicles else f"sysid {opts.sysid}"
+            raise GsError(
+                f"no telemetry on zenoh for {who} within {time.monotonic() - t0:.1f} s "
+                "(autopilot running? --zenoh-connect?)"
+            )
         with (
             sigterm_as_interrupt(),
             contextlib.suppress(KeyboardInterrupt),
-            Live(render_any(latest, rates), console=console, refresh_per_second=hz) as live,
+            Live(render_any(latest, rates, {}), console=console, refresh_per_second=hz) as live,
         ):
             win0 = time.monotonic()
             while time.monotonic() < end:
@@ -279,7 +344,8 @@ def run_watch(
                     rates = {s: {k: v / (now - win0) for k, v in c.items()}
                              for s, c in counts.items()}  # fmt: skip
                     counts, win0 = {}, now
-                live.update(render_any(latest, rates))
+                ages = age_out(latest, seen, now)
+                live.update(render_any(latest, rates, ages))
     finally:
         sub.close()
     return total
