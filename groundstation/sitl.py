@@ -420,9 +420,7 @@ def run_fleet(cfg: SitlConfig, vehicles: int, ready_timeout_s: float,
 def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, console):
     """`gs sitl`: start, wait until ready, print the endpoints, run until Ctrl-C / SIGTERM /
     SIGHUP / duration_s (wall seconds), stop both; the exit codes."""
-    from rich.table import Table
-
-    from groundstation.ready import dead_error, wait_ready
+    from groundstation.ready import wait_ready
 
     sitl = Sitl(cfg)
     with supervise.parent_signals_as_interrupt():
@@ -430,20 +428,29 @@ def run_sitl(cfg: SitlConfig, ready_timeout_s: float, duration_s: float | None, 
             sitl.start()
             console.print(f"starting simplant + autopilot ({cfg.mode_text}), logs in {cfg.log_dir}")
             wait_ready(sitl, ready_timeout_s)
-            t = Table(title="SIL stack ready", show_header=False)
-            for k, v in sitl.endpoints().items():
-                t.add_row(k, v)
-            console.print(t)
-            console.print("Ctrl-C stops both processes.")
-            end = math.inf if duration_s is None else time.monotonic() + duration_s
-            while time.monotonic() < end:
-                err = dead_error(sitl)
-                if err is not None:
-                    raise err
-                time.sleep(0.2)
+            serve(sitl, console, "SIL stack ready", duration_s)
         except KeyboardInterrupt:
             pass
         finally:
             codes = sitl.stop()
     console.print(f"stopped: {codes}")
     return codes
+
+
+def serve(stack, console, title: str, duration_s: float | None) -> None:
+    """The launcher's foreground: the endpoints table, then wait until duration_s (wall
+    seconds; None: until interrupted); a child that exits fails it with its log's tail.
+    `stack`: anything with `endpoints()` and `dead()` (Sitl, sitl_px4.Px4Sitl)."""
+    from rich.table import Table
+
+    t = Table(title=title, show_header=False)
+    for k, v in stack.endpoints().items():
+        t.add_row(k, v)
+    console.print(t)
+    console.print("Ctrl-C stops both processes.")
+    end = math.inf if duration_s is None else time.monotonic() + duration_s
+    while time.monotonic() < end:
+        d = stack.dead()
+        if d is not None:
+            raise GsError(f"{d.name} exited with {d.p.returncode}:\n{d.tail()}")
+        time.sleep(0.2)

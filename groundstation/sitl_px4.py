@@ -14,7 +14,6 @@ own session, SIGINT/SIGTERM then SIGKILL after a bounded wait).
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import signal
@@ -267,41 +266,25 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
                  console) -> dict[str, int]:  # fmt: skip
     """`gs sitl --autopilot px4`: start both, wait for PX4's "Ready for takeoff", print the
     endpoints, run until Ctrl-C / SIGTERM / SIGHUP / duration_s, stop both."""
-    from rich.table import Table
-
     from groundstation.link import GsError
+    from groundstation.sitl import serve
 
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    old = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
     sitl = Px4Sitl(cfg)
-    try:
+    with supervise.parent_signals_as_interrupt():  # SIGTERM, SIGHUP as Ctrl-C
         try:
-            sitl.start()
-            console.print(
-                f"starting simplant + PX4 SITL instance {cfg.instance} "
-                f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}"
-            )
-            waited = sitl.wait_ready(ready_timeout_s)
-        except (Px4Missing, RuntimeError, ValueError, OSError) as e:
-            raise GsError(str(e)) from None
-        t = Table(title=f"PX4 on simplant ready ({waited:.1f} s)", show_header=False)
-        for k, v in sitl.endpoints().items():
-            t.add_row(k, v)
-        console.print(t)
-        console.print("Ctrl-C stops both processes.")
-        end = math.inf if duration_s is None else time.monotonic() + duration_s
-        while time.monotonic() < end:
-            d = sitl.dead()
-            if d is not None:
-                raise GsError(f"{d.name} exited with {d.p.returncode}:\n{d.tail()}")
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        codes = sitl.stop()
-        for s, h in old.items():
-            signal.signal(s, h)
+            try:
+                sitl.start()
+                console.print(
+                    f"starting simplant + PX4 SITL instance {cfg.instance} "
+                    f"({'lockstep' if cfg.lockstep else 'real time'}), logs in {cfg.log_dir}"
+                )
+                waited = sitl.wait_ready(ready_timeout_s)
+            except (Px4Missing, RuntimeError, ValueError, OSError) as e:
+                raise GsError(str(e)) from None
+            serve(sitl, console, f"PX4 on simplant ready ({waited:.1f} s)", duration_s)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            codes = sitl.stop()
     console.print(f"stopped: {codes}")
     return codes

@@ -15,7 +15,7 @@ from pymavlink import mavutil
 
 from quadsil import supervise
 from tests.conftest import free_tcp_port, free_udp_port
-from tests.support.procs import Proc, running, wait_for
+from tests.support.procs import Proc, process_gone, running, wait_for
 
 pytestmark = pytest.mark.e2e
 ROOT = Path(__file__).resolve().parents[2]
@@ -138,14 +138,6 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def _gone(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rpartition(")")[2].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
-
-
 def _sitl(ports: dict[str, int], logs: Path) -> list[str]:
     return [sys.executable, "-m", "groundstation", "sitl", "--speed-factor", "max",
             "--plant-port", str(ports["plant"]), "--gcs-port", str(ports["gcs"]),
@@ -193,14 +185,14 @@ def test_gs_sitl_ended_by_a_signal_leaves_no_process_and_no_port(tmp_path, sig: 
             assert (logs / "autopilot.log").read_text().startswith(log_before)
         gs.send_signal(sig)
         gs.wait(30)
-        assert wait_for(lambda: all(_gone(k) for k in kids), 20.0, "children gone")
+        assert wait_for(lambda: all(process_gone(k) for k in kids), 20.0, "children gone")
         assert wait_for(lambda: supervise.refuse_busy(_bound(ports)) is None, 10.0, "ports free")
     finally:
         if gs.poll() is None:
             gs.kill()
             gs.wait(5)
         for k in kids:
-            if not _gone(k):
+            if not process_gone(k):
                 os.kill(k, signal.SIGKILL)
     if sig != signal.SIGKILL:  # stopped in order: each child wrote its own last words
         assert gs.returncode == 0, gs.stderr.read()

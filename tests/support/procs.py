@@ -91,6 +91,15 @@ def running(*procs: Proc) -> Iterator[tuple[Proc, ...]]:
             p.stop()
 
 
+def process_gone(pid: int) -> bool:
+    """No such process, or a zombie (dead, waiting for whoever reaps it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
 def wait_for(pred: Callable[[], object], timeout: float, what: str, poll: float = 0.02) -> object:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

@@ -13,23 +13,15 @@ import time
 import pytest
 
 from quadsil import supervise
+from tests.support.procs import process_gone
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 
 
-def _gone(pid: int) -> bool:
-    """No such process, or a zombie (dead, waiting for whoever reaps it)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rpartition(")")[2].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
-
-
-def _wait_gone(pid: int, timeout_s: float = 10.0) -> bool:
+def _waitprocess_gone(pid: int, timeout_s: float = 10.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        if _gone(pid):
+        if process_gone(pid):
             return True
         time.sleep(0.02)
     return False
@@ -58,7 +50,7 @@ def test_stop_kills_a_child_that_ignores_the_signal_and_its_group() -> None:
     code = supervise.stop(p, 0.5)
     assert code == -signal.SIGKILL
     assert time.monotonic() - t0 < 8.0  # bounded: 0.5 s grace, then SIGKILL
-    assert _wait_gone(grandchild)
+    assert _waitprocess_gone(grandchild)
 
 
 def test_child_dies_with_a_parent_killed_by_sigkill() -> None:
@@ -71,10 +63,10 @@ def test_child_dies_with_a_parent_killed_by_sigkill() -> None:
     try:
         assert parent.stdout is not None
         child = int(parent.stdout.readline())
-        assert not _gone(child)
+        assert not process_gone(child)
         parent.kill()
         parent.wait(5)
-        assert _wait_gone(child), "the child outlived its SIGKILLed parent"
+        assert _waitprocess_gone(child), "the child outlived its SIGKILLed parent"
     finally:
         if parent.poll() is None:
             parent.kill()
