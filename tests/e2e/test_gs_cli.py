@@ -23,6 +23,7 @@ import pytest
 from groundstation.link import port_in_use
 from groundstation.record import TelemetrySubscriber
 from groundstation.sitl import Sitl, SitlConfig
+from quadsil import supervise
 from tests.conftest import free_tcp_port, free_udp_port
 
 pytestmark = pytest.mark.e2e
@@ -193,11 +194,11 @@ def test_param_set_and_get(stack) -> None:
 
 def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
     out = tmp_path / "rec"
-    rec = subprocess.Popen(
+    rec = supervise.spawn(
         [sys.executable, "-m", "groundstation", "--sysid", str(SYSID), "--link", stack.link,
          "--zenoh-connect", stack.cfg.zenoh_endpoint, "record", str(out)],
         cwd=ROOT, env=dict(os.environ, MAVLINK20="1"),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     try:
         tlog = Path(str(out) + ".tlog")
@@ -211,8 +212,7 @@ def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:
         assert "AUTO.TRAJECTORY" in stack.sources or "circle" in stack.sources, stack.sources
         assert stack.get("status").get("mode") in ("hold", "AUTO.LOITER")
     finally:
-        rec.send_signal(signal.SIGINT)
-        _, rerr = rec.communicate(timeout=15)
+        rerr = supervise.finish(rec, 15.0, signal.SIGINT)
     assert rec.returncode == 0, rerr
     from pymavlink import mavutil
 

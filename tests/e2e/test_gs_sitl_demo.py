@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from quadsil import supervise
 from tests.conftest import free_tcp_port, free_udp_port
 
 pytestmark = pytest.mark.e2e
@@ -36,12 +37,12 @@ def _udp_free(port: int) -> bool:
 def test_sitl_starts_both_and_stops_both_on_ctrl_c(tmp_path) -> None:
     plant, gcs, vgcs, z = free_udp_port(), free_udp_port(), free_udp_port(), free_tcp_port()
     logs = tmp_path / "logs"
-    p = subprocess.Popen(
+    p = supervise.spawn(
         _gs("--timeout", "60", "sitl", "--speed-factor", "max", "--plant-port", str(plant),
             "--gcs-port", str(gcs),
             "--vehicle-gcs-port", str(vgcs), "--zenoh-port", str(z), "--api-port", "0",
             "--log-dir", str(logs)),
-        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     try:
         lines = []
@@ -55,7 +56,7 @@ def test_sitl_starts_both_and_stops_both_on_ctrl_c(tmp_path) -> None:
             if "Ctrl-C stops" in line:
                 break
         text = "".join(lines)
-        assert "SIL stack ready" in text, text + (p.stderr.read() if p.poll() is not None else "")
+        assert "SIL stack ready" in text, text + (p.stdout.read() if p.poll() is not None else "")
         assert f"udpin:127.0.0.1:{gcs}" in text and f"tcp/127.0.0.1:{z}" in text
         # the vehicle is there, on the printed endpoint
         cmd = _gs("--link", f"udpin:127.0.0.1:{gcs}", "status", "--json")
@@ -63,13 +64,8 @@ def test_sitl_starts_both_and_stops_both_on_ctrl_c(tmp_path) -> None:
         assert r.returncode == 0, r.stderr
         assert json.loads(r.stdout)["armed"] is False
     finally:
-        p.send_signal(signal.SIGINT)
-        try:
-            out, err = p.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            out, err = p.communicate(timeout=5)
-    assert p.returncode == 0, err
+        out = supervise.finish(p, 30.0, signal.SIGINT)
+    assert p.returncode == 0, out
     assert "stopped" in out
     # both children stopped cleanly (their own shutdown lines) and released their ports
     assert "simplant: stats" in (logs / "simplant.log").read_text()
