@@ -116,13 +116,19 @@ class Autopilot:
     _autostarted: bool = False
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
+    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
     _stop: bool = False
     _truth_seen: bool = False
+    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
     _next_housekeeping: float = 0.0
     sysid: int = 1
     home: streams.Home | None = None
     mission: Any = None  # MissionServer (autopilot.mavlink.mission_server)
     param_server: Any = None  # ParamServer (autopilot.mavlink.params_server)
+    # More GCS services (FTP + component metadata, the log protocol): each has
+    # handle(ep, msg) -> bool, tick(now_wall), request(ep, msg_id, time_boot_ms) -> bool, close().
+    services: list[Any] = field(default_factory=list)
+    flight_log: Any = None  # FlightLog (autopilot.flightlog), with --log-dir
     _mission_run: Any = None  # the MissionTrajectory being flown
     _mission_t: float = 0.0
     last_gcs_heartbeat_wall: float | None = None
@@ -194,9 +200,16 @@ class Autopilot:
         # Until the plant has answered, and again when it has gone quiet (a restarted plant
         # waits for its peer to speak first), tell it where we are.
         quiet = self._last_sensor_wall is not None and now_wall - self._last_sensor_wall > 1.0
+        full_scale = plant_codec.full_scale_of(self.controller)
         if (not self._plant_heard or quiet) and now_wall >= self._next_plant_hb:
+            # the full scale first: the plant checks it before its first step
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
             self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
             self._next_plant_hb = now_wall + 0.5
+        elif full_scale != self._full_scale_sent:
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         ident = self.identity()
@@ -208,6 +221,8 @@ class Autopilot:
             self.param_server.tick(now_wall)
         if self.mission is not None:
             self.mission.tick(now_wall)
+        for sv in self.services:
+            sv.tick(now_wall)
         self._check_offboard(now_wall)
         self._check_gcs_link(now_wall)
         self._flush_events()
@@ -272,7 +287,8 @@ class Autopilot:
         if self.lockstep:
             self._t_s = usec * 1e-6
         t_est0 = time.perf_counter()
-        self.estimator.on_imu(plant_codec.imu_from_hil_sensor(msg))
+        self._last_imu = plant_codec.imu_from_hil_sensor(msg)
+        self.estimator.on_imu(self._last_imu)
         est_us = (time.perf_counter() - t_est0) * 1e6
         t = usec * 1e-6
         tick = t + 1e-9 >= self._next_tick_s
@@ -394,6 +410,8 @@ class Autopilot:
         return None if self.truth is None or not self._truth_seen else self.truth.state()
 
     def close(self) -> None:
+        for sv in self.services:
+            sv.close()
         if self.telemetry is not None:
             self.telemetry.close()
         for lk in (self.plant, *(g.link for g in self.gcs)):
@@ -406,13 +424,18 @@ class Autopilot:
         self._autostarted = True
         self.flight.arm(True, force=True)
         self.flight.landed_state = LANDED_IN_AIR
-        ok, why = self.flight.start_trajectory(name, absolute=True)
+        ok, why = self.flight.start_trajectory(
+            name, absolute=True, **self.params.flight.autostart_params
+        )
         if not ok:
             self.flight.events.append(Event(3, f"Autostart failed: {why}"))
 
     def _send_controls(self, usec: int) -> None:
         controls, mode, flags = plant_codec.actuator_fields(
-            self._u_applied, self.flight.armed and self._motors_on, self.lockstep
+            self._u_applied,
+            self.flight.armed and self._motors_on,
+            self.lockstep,
+            *plant_codec.full_scale_of(self.controller),
         )
         send_fast = getattr(self.plant, "send_fast", None)
         if send_fast is not None:  # wire order: time_usec, flags, controls[16], mode
@@ -440,6 +463,12 @@ class Autopilot:
             traj_progress=self.flight.trajectory_progress(),
             sensors_ok=self._last_sensor_wall is not None,
             capabilities=CAPABILITIES,
+            extra=streams.stream_inputs(
+                self._last_imu,
+                self._truth,  # called only when HIL_STATE_QUATERNION is due
+                self._u_applied,
+                self.flight.armed and self._motors_on,
+            ),
         )
 
     def on_gcs_message(self, ep: GcsEndpoint, msg) -> None:
@@ -458,6 +487,10 @@ class Autopilot:
             self.param_server.handle(msg, ep)
         elif kind.startswith("MISSION_") and self.mission is not None:
             self.mission.handle(msg, ep, time.monotonic())
+        else:
+            for sv in self.services:
+                if sv.handle(ep, msg):
+                    break
 
     def _on_setpoint(self, ep: GcsEndpoint, msg) -> None:
         if msg.target_system not in (0, self.sysid):
@@ -758,6 +791,8 @@ class Autopilot:
     def _cmd_request_message(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         if not math.isfinite(p[0]):
             return MAV_RESULT_DENIED, f"Request denied: message id {p[0]}"
+        if any(sv.request(ep, int(p[0]), self.time_boot_ms()) for sv in self.services):
+            return MAV_RESULT_ACCEPTED, ""
         if ep.request(int(p[0]), self.snapshot()):
             return MAV_RESULT_ACCEPTED, ""
         return MAV_RESULT_DENIED, f"Request denied: message {int(p[0])} not available"
