@@ -15,7 +15,6 @@ running stack is refused before anything starts.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import subprocess
@@ -25,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from groundstation.link import GsError
-from groundstation.sitl import Child, SitlBusy
+from groundstation.sitl import Child, SitlBusy, serve
 from quadsil import supervise
 
 REPO_DIR = Path(__file__).resolve().parent.parent
@@ -273,10 +272,8 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
                  console) -> dict[str, int]:  # fmt: skip
     """`gs sitl --autopilot px4`: start both, wait for PX4's "Ready for takeoff", print the
     endpoints, run until Ctrl-C / SIGTERM / SIGHUP / duration_s, stop both."""
-    from rich.table import Table
-
     sitl = Px4Sitl(cfg)
-    with supervise.parent_signals_as_interrupt():
+    with supervise.parent_signals_as_interrupt():  # SIGTERM, SIGHUP as Ctrl-C
         try:
             try:
                 sitl.start()
@@ -287,17 +284,7 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
                 waited = sitl.wait_ready(ready_timeout_s)
             except (Px4Missing, RuntimeError, ValueError, OSError) as e:
                 raise GsError(str(e)) from None
-            t = Table(title=f"PX4 on simplant ready ({waited:.1f} s)", show_header=False)
-            for k, v in sitl.endpoints().items():
-                t.add_row(k, v)
-            console.print(t)
-            console.print("Ctrl-C stops both processes.")
-            end = math.inf if duration_s is None else time.monotonic() + duration_s
-            while time.monotonic() < end:
-                d = sitl.dead()
-                if d is not None:
-                    raise GsError(f"{d.name} exited with {d.p.returncode}:\n{d.tail()}")
-                time.sleep(0.2)
+            serve(sitl, console, f"PX4 on simplant ready ({waited:.1f} s)", duration_s)
         except KeyboardInterrupt:
             pass
         finally:
