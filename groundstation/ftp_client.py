@@ -14,16 +14,19 @@ import struct
 import time
 
 from groundstation.link import GsError, VehicleLink
+from quadsil.ftp_wire import (
+    ACK,
+    ERR_EOF,
+    ERROR_NAMES,
+    HEADER,
+    MAX_DATA,
+    NAK,
+    OPEN_RO,
+    PAYLOAD_LEN,
+    READ,
+    TERMINATE,
+)
 
-PAYLOAD_LEN = 251
-HEADER = struct.Struct("<HBBBBBxI")  # seq, session, opcode, size, req_opcode, burst, offset
-MAX_DATA = PAYLOAD_LEN - HEADER.size
-OPEN_RO, READ, TERMINATE = 4, 5, 1
-ACK, NAK = 128, 129
-ERR_EOF = 6
-ERRORS = {1: "failure", 2: "errno", 3: "invalid size", 4: "invalid session",
-          5: "no sessions available", 6: "end of file", 7: "unknown command",
-          8: "exists", 9: "protected", 10: "file not found"}  # fmt: skip
 REPLY_TIMEOUT_S = 0.5
 RETRIES = 4
 MAX_FILE = 4 << 20
@@ -60,7 +63,7 @@ class FtpClient:
     def read_file(self, path: str) -> bytes:
         opcode, session, data, _ = self._request(OPEN_RO, data=path.encode())
         if opcode == NAK:
-            raise GsError(f"FTP {path}: {ERRORS.get(data[0] if data else 0, 'refused')}")
+            raise GsError(f"FTP {path}: {ERROR_NAMES.get(data[0] if data else 0, 'refused')}")
         (size,) = struct.unpack("<I", data[:4].ljust(4, b"\0"))
         if size > MAX_FILE:
             raise GsError(f"FTP {path}: {size} bytes is too large")
@@ -71,7 +74,9 @@ class FtpClient:
                 if opcode == NAK:
                     if data and data[0] == ERR_EOF:
                         break
-                    raise GsError(f"FTP {path}: {ERRORS.get(data[0] if data else 0, 'refused')}")
+                    raise GsError(
+                        f"FTP {path}: {ERROR_NAMES.get(data[0] if data else 0, 'refused')}"
+                    )
                 if not data:
                     break
                 out += data

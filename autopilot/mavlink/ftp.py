@@ -27,77 +27,51 @@ from __future__ import annotations
 import errno
 import io
 import struct
-import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
-PAYLOAD_LEN = 251  # FILE_TRANSFER_PROTOCOL.payload
-HEADER = struct.Struct(
-    "<HBBBBBxI"
-)  # seq, session, opcode, size, req_opcode, burst_complete, offset
-MAX_DATA = PAYLOAD_LEN - HEADER.size  # 239
-
-# Opcodes (spec / PX4's MavlinkFTP::Opcode)
-NONE, TERMINATE, RESET, LIST, OPEN_RO, READ = 0, 1, 2, 3, 4, 5
-CREATE, WRITE, REMOVE, MKDIR, RMDIR, OPEN_WO, TRUNCATE, RENAME = 6, 7, 8, 9, 10, 11, 12, 13
-CRC32, BURST = 14, 15
-ACK, NAK = 128, 129
-WRITE_OPS = frozenset({CREATE, WRITE, REMOVE, MKDIR, RMDIR, OPEN_WO, TRUNCATE, RENAME})
-
-# NAK error codes (payload data[0]; FailErrno carries errno in data[1])
-ERR_FAIL, ERR_FAIL_ERRNO, ERR_INVALID_SIZE, ERR_INVALID_SESSION = 1, 2, 3, 4
-ERR_NO_SESSIONS, ERR_EOF, ERR_UNKNOWN_COMMAND, ERR_EXISTS = 5, 6, 7, 8
-ERR_PROTECTED, ERR_NOT_FOUND = 9, 10
+from quadsil.ftp_wire import (  # noqa: F401 (re-exported: the protocol's names)
+    ACK,
+    BURST,
+    CRC32,
+    CREATE,
+    ERR_EOF,
+    ERR_EXISTS,
+    ERR_FAIL,
+    ERR_FAIL_ERRNO,
+    ERR_INVALID_SESSION,
+    ERR_INVALID_SIZE,
+    ERR_NO_SESSIONS,
+    ERR_NOT_FOUND,
+    ERR_PROTECTED,
+    ERR_UNKNOWN_COMMAND,
+    LIST,
+    MAX_DATA,
+    MKDIR,
+    NAK,
+    NONE,
+    OPEN_RO,
+    OPEN_WO,
+    PAYLOAD_LEN,
+    READ,
+    REMOVE,
+    RENAME,
+    RESET,
+    RMDIR,
+    TERMINATE,
+    TRUNCATE,
+    WRITE,
+    WRITE_OPS,
+    Payload,
+    crc32_mavlink,
+)
 
 MAX_SESSIONS = 4  # PX4 has one per link; a few let two clients on one link both download
 SESSION_IDLE_S = 10.0  # PX4: a session without activity for 10 s is closed
 BURST_CHUNK = 35_000  # bytes per burst before burst_complete (PX4's empirical chunk)
 RESEND_S = 5.0
-
-
-@dataclass
-class Payload:
-    """The FTP header and data of one FILE_TRANSFER_PROTOCOL payload."""
-
-    seq: int = 0
-    session: int = 0
-    opcode: int = 0
-    size: int = 0
-    req_opcode: int = 0
-    burst_complete: int = 0
-    offset: int = 0
-    data: bytes = b""
-
-    @classmethod
-    def parse(cls, raw: bytes) -> Payload:
-        raw = bytes(raw).ljust(PAYLOAD_LEN, b"\0")[:PAYLOAD_LEN]
-        seq, session, op, size, req, burst, offset = HEADER.unpack_from(raw)
-        return cls(seq, session, op, size, req, burst, offset, raw[HEADER.size :])
-
-    def pack(self) -> bytes:
-        head = HEADER.pack(
-            self.seq & 0xFFFF,
-            self.session,
-            self.opcode,
-            self.size,
-            self.req_opcode,
-            self.burst_complete,
-            self.offset & 0xFFFFFFFF,
-        )
-        return (head + self.data[: self.size]).ljust(PAYLOAD_LEN, b"\0")
-
-    def path(self) -> str:
-        """The data as a NUL-terminated string (within `size`), as PX4 reads it."""
-        text = self.data[: min(self.size, MAX_DATA)].split(b"\0", 1)[0]
-        return text.decode("utf-8", errors="replace")
-
-
-def crc32_mavlink(data: bytes, crc: int = 0) -> int:
-    """MAVLink's / PX4's CRC32 (crc32part: reflected 0xEDB88320, start 0, no final xor);
-    zlib's CRC32 with the initial and final inversions undone."""
-    return ~zlib.crc32(data, ~crc & 0xFFFFFFFF) & 0xFFFFFFFF
 
 
 class FtpError(Exception):
