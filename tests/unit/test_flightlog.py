@@ -72,6 +72,9 @@ class FakeAp:
         default_factory=lambda: SimpleNamespace(control_ticks=0, deadline_misses=0)
     )
 
+    def time_boot_ms(self) -> int:
+        return int(self.t_s * 1000.0)
+
     def snapshot(self):
         x = self.t_s
         st = VehicleState(position_m=(x, 0.0, 1.0), velocity_mps=(1.0, 0.0, 0.0))
