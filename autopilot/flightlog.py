@@ -227,8 +227,8 @@ class FlightLog:
 
     def _sample(self, ap: Any, force: bool = False) -> None:
         # Due? Asked of the clock first: a snapshot costs more than the check, at every tick.
-        if not force and ap.time_boot_ms() * 1e-3 + 1e-3 < self._next_s:
-            return  # (time_boot_ms is whole milliseconds: 1 ms of slack, then exactly)
+        if not force and ap.time_boot_ms() * 1e-3 + 2e-3 < self._next_s:
+            return  # (time_boot_ms is whole milliseconds: 2 ms of slack, then exactly)
         snap = ap.snapshot()
         t_s = snap.time_usec * 1e-6
         if not force and t_s + 1e-9 < self._next_s:
