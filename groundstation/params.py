@@ -147,6 +147,30 @@ def metadata(link: VehicleLink) -> dict[str, dict]:
     return {e["name"]: e for e in entries if isinstance(e, dict) and "name" in e}
 
 
+def metadata_or_none(link: VehicleLink) -> dict[str, dict] | None:
+    """`metadata(link)`, or None when the vehicle serves none (ArduPilot, an old PX4): gs then
+    shows bare names and leaves range checks to the vehicle."""
+    try:
+        return metadata(link)
+    except GsError:
+        return None
+
+
+def describe(entry: dict | None) -> tuple[str, str, str]:
+    """(unit, range, description) columns of `gs param list` from a metadata entry."""
+    if not entry:
+        return "", "", ""
+    values = entry.get("values") or []
+    if values:
+        rng = ", ".join(f"{v.get('value')} {v.get('description', '')}".strip() for v in values)
+    elif "min" in entry or "max" in entry:
+        lo, hi = float(entry.get("min", -math.inf)), float(entry.get("max", math.inf))
+        rng = f"[{lo:g}, {hi:g}]"
+    else:
+        rng = ""
+    return str(entry.get("units", "")), rng, str(entry.get("shortDesc", ""))
+
+
 def range_problem(entry: dict, value: float) -> str | None:
     """Why `value` is outside what the metadata allows (min, max, listed values), or None."""
     if not math.isfinite(value):

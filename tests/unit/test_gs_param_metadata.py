@@ -87,3 +87,12 @@ def test_mftp_uri() -> None:
     assert params._mftp_path("mftp://;comp=1/etc/x.json.xz") == "etc/x.json.xz"
     with pytest.raises(GsError):
         params._mftp_path("https://example.invalid/x.json")
+
+
+def test_list_columns() -> None:
+    meta = params.metadata(FakeLink(_tree()))
+    assert params.describe(meta["MIS_TAKEOFF_ALT"]) == ("m", "[0.3, 100]", "takeoff altitude")
+    assert params.describe(meta["QS_CTRL"])[1].startswith("0 ft, 1 pid, 2 smc")
+    assert params.describe(None) == ("", "", "")
+    lk = FakeLink(Tree())
+    assert params.metadata_or_none(lk) is None
