@@ -1,6 +1,11 @@
 """Wires the onboard file services into an Autopilot: MAVLink FTP with the component metadata
 (always), and with a log folder the flight log (a ULog per armed flight), served over FTP
-(/log) and over the log protocol (LOG_REQUEST_*)."""
+(/log) and over the log protocol (LOG_REQUEST_*).
+
+Two ways in, whichever the Autopilot offers: a GCS router with handlers and ticking services
+and a command service (`ap.router`, `ap.commands`), or the `ap.services` list (handle / tick /
+request / close) and `ap.on_tick`.
+"""
 
 from __future__ import annotations
 
@@ -11,22 +16,55 @@ from autopilot.flightlog import FlightLog
 from autopilot.mavlink.ftp_service import FtpService
 from autopilot.mavlink.log_server import LogServer
 
+MAV_CMD_REQUEST_MESSAGE = 512
+
 
 def attach(ap: Any, log_dir: Path | None = None, log_rate_hz: float = 100.0) -> FlightLog | None:
-    """Add the services to `ap.services`; with `log_dir`, the flight log on `ap.on_tick`
-    (returned, to close at exit)."""
-    ap.services.append(FtpService(ap.sysid, log_dir=log_dir))
-    if log_dir is None:
-        return None
-    store = getattr(ap.param_server, "store", None)
-    flog = FlightLog(Path(log_dir), log_rate_hz, params=store)
-    ap.services.append(LogServer(Path(log_dir), ap.sysid, busy=lambda: flog.current))
+    """Add the services; with `log_dir`, the flight log on the tick (returned, to close at
+    exit)."""
+    services: list[Any] = [FtpService(ap.sysid, log_dir=log_dir)]
+    flog = None
+    if log_dir is not None:
+        flog = FlightLog(Path(log_dir), log_rate_hz, params=getattr(ap.param_server, "store", None))
+        services.append(LogServer(Path(log_dir), ap.sysid, busy=lambda: flog.current))
+    router = getattr(ap, "router", None)
+    if router is not None:
+        _attach_router(ap, router, services)
+    else:
+        ap.services.extend(services)
+    if flog is not None:
+        _on_tick(ap, flog.on_tick)
+    return flog
+
+
+def _attach_router(ap: Any, router: Any, services: list[Any]) -> None:
+    ftp = services[0]
+    router.on("FILE_TRANSFER_PROTOCOL", lambda ep, msg, now: ftp.handle(ep, msg))
+    for sv in services[1:]:
+        router.on_prefix("LOG_", lambda ep, msg, now, sv=sv: sv.handle(ep, msg))
+    for sv in services:
+        router.add(sv)
+    cmds = ap.commands
+    plain = cmds.handlers[MAV_CMD_REQUEST_MESSAGE]
+
+    def request_message(v: Any, ep: Any, p: list[float], frame: int) -> tuple[int, str]:
+        if p[0] == p[0] and abs(p[0]) < 2**24 and ftp.request(ep, int(p[0]), v.time_boot_ms()):
+            return 0, ""  # MAV_RESULT_ACCEPTED: COMPONENT_METADATA / _INFORMATION sent
+        return plain(v, ep, p, frame)
+
+    cmds.register(MAV_CMD_REQUEST_MESSAGE, request_message)
+
+
+def _on_tick(ap: Any, fn: Any) -> None:
+    hooks = getattr(ap, "after_tick", None)
+    if hooks is not None:
+        hooks.append(fn)
+        return
     previous = ap.on_tick
 
     def on_tick(a: Any) -> None:
-        flog.on_tick(a)
+        fn(a)
         if previous is not None:
             previous(a)
 
     ap.on_tick = on_tick
-    return flog
