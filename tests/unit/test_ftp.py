@@ -175,8 +175,9 @@ def test_burst_read_whole_file(server) -> None:
 
 
 def test_crc32_is_px4s(server) -> None:
-    data = bytes(range(256)) * 400
-    p = one(server, req(ftp.CRC32, path="/log/2026-12-21/12_00_00.ulg"))
+    data = bytes(range(256)) * 12 + b"tail"
+    server.tree.add_file("/etc/crc.bin", data)
+    p = one(server, req(ftp.CRC32, path="/etc/crc.bin"))
     assert p.opcode == ftp.ACK and p.size == 4
     # PX4's crc32part (NuttX): table-driven, reflected, from 0 and no final inversion
     crc = 0
@@ -186,6 +187,8 @@ def test_crc32_is_px4s(server) -> None:
             crc = (crc >> 1) ^ (0xEDB88320 if crc & 1 else 0)
     assert struct.unpack("<I", p.data[:4])[0] == crc
     assert ftp.crc32_mavlink(b"123456789") != zlib.crc32(b"123456789")
+    # in pieces, as the server reads a file
+    assert ftp.crc32_mavlink(data[1000:], ftp.crc32_mavlink(data[:1000])) == crc
 
 
 def test_writes_are_protected_unknown_opcodes_unknown(server) -> None:
