@@ -130,7 +130,7 @@ def _metadata(cm):
 
 def _fuzz_payload(rng: random.Random) -> bytes:
     if rng.random() < 0.3:
-        return bytes(rng.randrange(256) for _ in range(251))
+        return rng.randbytes(251)
     op = rng.choice([*range(0, 18), 128, 129, 77])
     path = rng.choice([b"/log", b"/../../etc/passwd", b"/etc/extras/parameters.json", b"..",
                        b"@PARAM/param.pck", b"\xff\xfe", b"/" * 200, b""])  # fmt: skip

@@ -246,7 +246,7 @@ def test_fuzzed_payloads_always_get_one_reply(server) -> None:
     paths = ["/log", "/log/..", "..", "/etc/extras/parameters.json", "/\0/x", "a" * 300, ""]
     for i in range(3000):
         if rng.random() < 0.5:
-            raw = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 252)))
+            raw = rng.randbytes(rng.randrange(0, 252))
         else:
             op = rng.choice([*range(0, 18), 128, 129, 200])
             path = rng.choice(paths).encode()[: ftp.MAX_DATA]
