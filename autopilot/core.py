@@ -116,6 +116,7 @@ class Autopilot:
     _autostarted: bool = False
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
+    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
     _stop: bool = False
     _truth_seen: bool = False
     _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
@@ -199,9 +200,16 @@ class Autopilot:
         # Until the plant has answered, and again when it has gone quiet (a restarted plant
         # waits for its peer to speak first), tell it where we are.
         quiet = self._last_sensor_wall is not None and now_wall - self._last_sensor_wall > 1.0
+        full_scale = plant_codec.full_scale_of(self.controller)
         if (not self._plant_heard or quiet) and now_wall >= self._next_plant_hb:
+            # the full scale first: the plant checks it before its first step
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
             self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
             self._next_plant_hb = now_wall + 0.5
+        elif full_scale != self._full_scale_sent:
+            plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
+            self._full_scale_sent = full_scale
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         ident = self.identity()
@@ -416,13 +424,18 @@ class Autopilot:
         self._autostarted = True
         self.flight.arm(True, force=True)
         self.flight.landed_state = LANDED_IN_AIR
-        ok, why = self.flight.start_trajectory(name, absolute=True)
+        ok, why = self.flight.start_trajectory(
+            name, absolute=True, **self.params.flight.autostart_params
+        )
         if not ok:
             self.flight.events.append(Event(3, f"Autostart failed: {why}"))
 
     def _send_controls(self, usec: int) -> None:
         controls, mode, flags = plant_codec.actuator_fields(
-            self._u_applied, self.flight.armed and self._motors_on, self.lockstep
+            self._u_applied,
+            self.flight.armed and self._motors_on,
+            self.lockstep,
+            *plant_codec.full_scale_of(self.controller),
         )
         send_fast = getattr(self.plant, "send_fast", None)
         if send_fast is not None:  # wire order: time_usec, flags, controls[16], mode
@@ -652,6 +665,7 @@ class Autopilot:
             self.counters.rejected_commands += 1
             if why:
                 ep.statustext(4, why)
+                print(f"autopilot: {why}", flush=True)  # PX4's console says it too
         self._flush_events()
 
     @property
@@ -678,7 +692,9 @@ class Autopilot:
     def _cmd_arm(self, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
         force = math.isfinite(p[1]) and int(p[1]) == ARM_FORCE_MAGIC
         if p[0] == 1.0:
-            ok, why = self.flight.arm(self._health is not None and self._health.valid, force)
+            h = self._health
+            why_not = h.reason if h is not None else "no sensor data yet"
+            ok, why = self.flight.arm(h is not None and h.valid, force, estimate_reason=why_not)
             if ok:
                 self._set_home()
             return self._result((ok, why))

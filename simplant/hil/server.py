@@ -19,8 +19,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from quadsil import frames, signing, wire
+from quadsil.gcpolicy import LoopGc
 from simplant.hil.actuators import ActuatorInterpreter, Actuators, Inputs
 from simplant.hil.encoding import Encoder
+from simplant.hil.full_scale import check_full_scale
 from simplant.hil.lockstep import run_lockstep
 from simplant.hil.parsing import MSG_ACTUATORS, DatagramParser
 from simplant.hil.realtime import run_realtime
@@ -136,6 +138,8 @@ class HilServer:
         self.parser = DatagramParser()
         self.clock = clock
         self.pacer = Pacer(self.config.speed_factor, clock=clock)
+        # The collector runs after each send, on schedule, not inside a step (quadsil.gcpolicy).
+        self.gc = LoopGc()
         self.home = _plant_home(plant)
         self.gravity_mps2 = _plant_gravity(plant)
         self.dt_s = 1.0 / self.config.rate_hz
@@ -147,6 +151,7 @@ class HilServer:
             getattr(vehicle, "actuators", None), "mode", "wrench"
         )
         self.actuators = ActuatorInterpreter(mode, vehicle)
+        self._vehicle = vehicle if mode == "wrench" else None  # quad_x: motors, not limits
         self._stop = False
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -226,7 +231,9 @@ class HilServer:
     def run(self) -> HilCounters:
         """Wait for the peer, then exchange steps until the duration or stop()."""
         self.open()
+        self.gc.start()  # everything is built: freeze it, before anyone waits on us
         if self.transport.listen and self.transport.peer is None and not self._wait_for_peer():
+            self.gc.stop()
             return self.counters
         t0 = time.monotonic()  # the peer is here: what follows is the stepping itself
         try:
@@ -237,6 +244,8 @@ class HilServer:
         finally:
             self.counters.stepping_wall_s = time.monotonic() - t0
             self.counters.paced_sleep_s = self.pacer.slept_s
+            self.gc.stop()
+            self.counters.gc = self.gc.report()
             if self._log is not None:
                 self._log.flush()
         return self.counters
@@ -322,6 +331,7 @@ class HilServer:
         for m in msgs:
             if m.get_msgId() != MSG_ACTUATORS:
                 c.other_messages += 1
+                check_full_scale(m, self._vehicle)  # raises FullScaleMismatch
                 continue
             if want_usec is not None and m.time_usec != want_usec:
                 c.stale_controls += 1
