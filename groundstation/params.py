@@ -173,8 +173,8 @@ def describe(entry: dict | None) -> tuple[str, str, str]:
 
 def range_problem(entry: dict, value: float) -> str | None:
     """Why `value` is outside what the metadata allows (min, max, listed values), or None."""
-    if not math.isfinite(value):
-        return f"{value} is not a number"
+    if math.isnan(value):
+        return None  # not a range question: the vehicle refuses it, and says why
     lo, hi = entry.get("min"), entry.get("max")
     unit = f" {entry['units']}" if entry.get("units") else ""
     if isinstance(lo, int | float) and value < lo:
