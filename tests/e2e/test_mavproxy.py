@@ -22,7 +22,7 @@ import pytest
 from quadsil import px4modes
 from tests.conftest import free_udp_port
 from tests.e2e.test_protocol_support import ARMED_FLAG, IN_AIR, Station, vehicle
-from tests.support.procs import Proc, wait_for
+from tests.support.procs import Proc, mavutil, wait_for
 
 pytestmark = pytest.mark.e2e
 
@@ -77,7 +77,7 @@ def test_mavproxy_mode_arm_takeoff_param_set(tmp_path) -> None:
             detected = time.monotonic()
             mp.wait_output("online system 1", 30)
             try:
-                _param_set_at_once(mp, st, detected)
+                _param_set_at_once(mp, st, detected, tmp_path / "mav.tlog")
                 _drive(mp, st)
             except (AssertionError, TimeoutError) as e:
                 raise AssertionError(f"{e}\n--- MAVProxy ---\n{mp.output[-3000:]}") from e
@@ -86,23 +86,25 @@ def test_mavproxy_mode_arm_takeoff_param_set(tmp_path) -> None:
         assert v.ap.alive(), v.output()
 
 
-def _param_set_at_once(mp: MavProxy, st: Station, detected: float) -> None:
+def _param_set_at_once(mp: MavProxy, st: Station, detected: float, tlog: Path) -> None:
     """Issue 20: MAVProxy asks for `@PARAM/param.pck` over MAVLink FTP first; the autopilot
     NAKs it at once (FileNotFound, as PX4), so MAVProxy falls back to PARAM_REQUEST_LIST and
     `param set MIS_TAKEOFF_ALT 3.5` works within ~2 s of "Detected vehicle" on an idle
-    machine (it used to answer "Unable to find parameter" until MAVProxy's FTP request timed
-    out, ~20-30 s). Asked again every 0.5 s until it works; the bound is generous (a loaded
-    machine slows MAVProxy itself) yet far below the FTP timeout it replaces."""
+    machine; unanswered, MAVProxy retried 10 times and printed "FTP: request timed out"
+    first (~20-30 s). Checked by what cannot depend on the machine's load: MAVProxy's own
+    log holds our NAK (FileNotFound) to its request and it never timed out; the time taken is
+    printed, bounded generously (a loaded machine slows MAVProxy itself)."""
     done = None
-    while time.monotonic() - detected < 15.0:
+    while time.monotonic() - detected < 60.0:
         mp.send("param set MIS_TAKEOFF_ALT 3.5")
-        time.sleep(0.5)
+        time.sleep(1.0)
         if st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(3.5):
             done = time.monotonic() - detected
             break
-    assert done is not None, "param set MIS_TAKEOFF_ALT did not work within 15 s"
+    assert done is not None, "param set MIS_TAKEOFF_ALT did not work within 60 s"
     print(f"MAVProxy: param set worked {done:.1f} s after 'Detected vehicle'")
     assert "FTP: request timed out" not in mp.output, mp.output[-2000:]
+    assert _param_pck_nak(tlog), "no NAK FileNotFound to @PARAM/param.pck in MAVProxy's log"
     mp.send("param set MIS_TAKEOFF_ALT 2.5")  # back to the default the flight below expects
     wait_for(
         lambda: st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(2.5),
@@ -110,6 +112,22 @@ def _param_set_at_once(mp: MavProxy, st: Station, detected: float) -> None:
         "MIS_TAKEOFF_ALT = 2.5 again",
         poll=0.3,
     )
+
+
+def _param_pck_nak(tlog: Path) -> bool:
+    """MAVProxy's telemetry log has its OpenFileRO of @PARAM/param.pck answered by a NAK
+    FileNotFound (seq + 1, req_opcode OpenFileRO)."""
+    from quadsil import ftp_wire
+
+    log = mavutil.mavlink_connection(str(tlog))
+    asked: set[int] = set()
+    while (m := log.recv_match(type="FILE_TRANSFER_PROTOCOL")) is not None:
+        p = ftp_wire.Payload.parse(bytes(m.payload))
+        if p.opcode == ftp_wire.OPEN_RO and p.path().startswith("@PARAM/param.pck"):
+            asked.add((p.seq + 1) & 0xFFFF)
+        elif p.opcode == ftp_wire.NAK and p.req_opcode == ftp_wire.OPEN_RO and p.seq in asked:
+            return p.data[0] == ftp_wire.ERR_NOT_FOUND
+    return False
 
 
 def _drive(mp: MavProxy, st: Station) -> None:
