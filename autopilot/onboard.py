@@ -2,9 +2,9 @@
 (always), and with a log folder the flight log (a ULog per armed flight), served over FTP
 (/log) and over the log protocol (LOG_REQUEST_*).
 
-Two ways in, whichever the Autopilot offers: a GCS router with handlers and ticking services
-and a command service (`ap.router`, `ap.commands`), or the `ap.services` list (handle / tick /
-request / close) and `ap.on_tick`.
+Through the Autopilot's GCS router (FILE_TRANSFER_PROTOCOL and LOG_* handlers, ticking
+services: bursts, listings, log data), its command service (MAV_CMD_REQUEST_MESSAGE also
+answers COMPONENT_METADATA / COMPONENT_INFORMATION) and its after-tick hooks (the flight log).
 """
 
 from __future__ import annotations
@@ -27,13 +27,9 @@ def attach(ap: Any, log_dir: Path | None = None, log_rate_hz: float = 100.0) -> 
     if log_dir is not None:
         flog = FlightLog(Path(log_dir), log_rate_hz, params=getattr(ap.param_server, "store", None))
         services.append(LogServer(Path(log_dir), ap.sysid, busy=lambda: flog.current))
-    router = getattr(ap, "router", None)
-    if router is not None:
-        _attach_router(ap, router, services)
-    else:
-        ap.services.extend(services)
+    _attach_router(ap, ap.router, services)
     if flog is not None:
-        _on_tick(ap, flog.on_tick)
+        ap.after_tick.append(flog.on_tick)
     return flog
 
 
@@ -53,18 +49,3 @@ def _attach_router(ap: Any, router: Any, services: list[Any]) -> None:
         return plain(v, ep, p, frame)
 
     cmds.register(MAV_CMD_REQUEST_MESSAGE, request_message)
-
-
-def _on_tick(ap: Any, fn: Any) -> None:
-    hooks = getattr(ap, "after_tick", None)
-    if hooks is not None:
-        hooks.append(fn)
-        return
-    previous = ap.on_tick
-
-    def on_tick(a: Any) -> None:
-        fn(a)
-        if previous is not None:
-            previous(a)
-
-    ap.on_tick = on_tick

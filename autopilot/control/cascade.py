@@ -72,6 +72,9 @@ class CascadeController:
     def reset(self) -> None:
         self.att_ref.reset()
 
+    def finish(self) -> None:
+        """Nothing deferred (autopilot.control.base.Controller.finish)."""
+
     def update(self, t_s: float, state: VehicleState, ref: Reference, dt_s: float) -> ControlOutput:
         lim, veh = self.params.limits, self.params.vehicle
         acc, internals = self.position_law(state, ref, dt_s)
