@@ -2,9 +2,10 @@
 replies out to the requester only; burst packets paced by the loop's housekeeping; and
 MAV_CMD_REQUEST_MESSAGE for COMPONENT_METADATA / COMPONENT_INFORMATION.
 
-A service for `Autopilot.services`: `handle(ep, msg) -> bool` (True: the message was ours),
-`tick(now_wall)`, `request(ep, msg_id, time_boot_ms) -> bool`, `close()`. One FtpServer per
-GCS link, as PX4 runs one per MAVLink instance; the served tree is shared.
+Wired by autopilot/onboard.py: `handle(ep, msg) -> bool` is the GCS router's handler of
+FILE_TRANSFER_PROTOCOL, `tick(now_wall)` runs with the router's services, `request(ep, msg_id,
+time_boot_ms) -> bool` answers MAV_CMD_REQUEST_MESSAGE first. One FtpServer per GCS link, as
+PX4 runs one per MAVLink instance; the served tree is shared.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 LOG_ERASE), as PX4's mavlink_log_handler serves its ULogs: what MAVSDK's log_files and
 QGroundControl's log download use.
 
-A service for `Autopilot.services` (handle / tick / request / close, as ftp_service):
+Wired by autopilot/onboard.py (the GCS router's LOG_ handler and a ticking service):
 - LOG_REQUEST_LIST(start, end): the logs under the log folder (`<date>/<time>.ulg`, sorted,
   so oldest first), ids from 0 as PX4; one LOG_ENTRY each (num_logs, last_log_num = the
   highest id), paced. No logs: one LOG_ENTRY with id 0, num_logs 0 (the spec's answer; PX4
@@ -163,12 +163,6 @@ class LogServer:
     def _only(ep: Any, addr: Any):
         only = getattr(ep.link, "only", None)
         return only(addr) if only is not None else contextlib.nullcontext()
-
-    def request(self, ep: Any, msg_id: int, time_boot_ms: int) -> bool:
-        return False
-
-    def close(self) -> None:
-        self._transfer = None
 
 
 def ep_send_data(ep: Any, log_id: int, ofs: int, chunk: bytes) -> None:
