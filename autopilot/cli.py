@@ -130,6 +130,10 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    why = _log_dir_problem(args.log_dir, args.log_rate)
+    if why:
+        print(f"autopilot: {why}", file=sys.stderr)
+        return 2
     try:
         ap, telemetry = build(args)
     except ConfigError as e:
@@ -173,6 +177,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"autopilot: signing {json.dumps(sig)}", flush=True)
         _report_timing(ap, args.timing_json)
     return 0
+
+
+def _log_dir_problem(log_dir: Path | None, rate: float) -> str | None:
+    """Why --log-dir / --log-rate cannot be used (the folder is made if missing), or None."""
+    if log_dir is None:
+        return None
+    if not 1.0 <= rate <= 1000.0:  # NaN fails too
+        return f"--log-rate must be in [1, 1000] samples per second, got {rate}"
+    if log_dir.exists() and not log_dir.is_dir():
+        return f"--log-dir {log_dir}: not a folder"
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        return f"--log-dir {log_dir}: {e.strerror or e}"
+    return None
 
 
 def _schedule(cpu: int | None, priority: int | None) -> None:
@@ -326,8 +345,6 @@ def build(args: argparse.Namespace):
     _wire_servers(ap, params, controller.params)
     from autopilot import onboard
 
-    if args.log_dir is not None and not 1.0 <= args.log_rate <= 1000.0:
-        raise ValueError(f"--log-rate must be in [1, 1000] per second, got {args.log_rate}")
     ap.flight_log = onboard.attach(ap, args.log_dir, args.log_rate)
     return ap, telemetry
 

@@ -155,3 +155,15 @@ def test_disk_error_stops_logging_not_the_flight(tmp_path) -> None:
     assert log.error is not None and str(blocker) in log.error  # reported, never raised
     _fly(ap, log, 0.5, armed=True, outputs=True)  # and no new log after that
     assert log.current is None
+
+
+def test_log_dir_and_rate_are_checked_at_start(tmp_path) -> None:
+    from autopilot.cli import _log_dir_problem
+
+    assert _log_dir_problem(None, 0.0) is None  # no flight log: nothing to check
+    assert _log_dir_problem(tmp_path / "new" / "logs", 100.0) is None
+    assert (tmp_path / "new" / "logs").is_dir()  # made, as PX4 makes its log folder
+    (tmp_path / "f").write_text("x")
+    assert "not a folder" in _log_dir_problem(tmp_path / "f", 100.0)
+    for bad in (0.0, float("nan"), 5000.0):
+        assert "--log-rate" in _log_dir_problem(tmp_path, bad)
