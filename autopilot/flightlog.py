@@ -114,6 +114,7 @@ class FlightLog:
         self._last_status: tuple | None = None
         self._next_status_s = 0.0
         self._last_wall: float | None = None
+        self._probed: dict[type, dict[str, Any]] = {}
 
     # --- the tick hook ------------------------------------------------------------------------
     def on_tick(self, ap: Any) -> None:
@@ -133,7 +134,7 @@ class FlightLog:
         self._writer = _Writer(self.current)
         self._writer.start()
         w = self._ulog = ULogWriter(snap.time_usec)
-        self._internal_fields = _flat_internals(self._probe_internals(ap, snap))
+        self._internal_fields = _flat_internals(self._internals_for(ap, snap))
         t = self._topics = {
             "vehicle_state": w.format(
                 "vehicle_state",
@@ -210,13 +211,22 @@ class FlightLog:
         self._last_status, self._last_wall = None, None
         self._flushed_wall = time.monotonic()
 
-    @staticmethod
-    def _probe_internals(ap: Any, snap: Any) -> dict[str, Any]:
-        """The controller's internals, to declare their fields before the first sample (ULog
-        formats come before the data): the last output's, or one step of a copy."""
+    def prime(self, ap: Any) -> None:
+        """Probe the controller's internals now (at start-up), not at arming: the probe
+        (a deep copy and one step, ~1-5 ms) then stays out of the flight's loop."""
+        self._probed[type(ap.controller)] = self._probe_internals(ap, ap.snapshot())
+
+    def _internals_for(self, ap: Any, snap: Any) -> dict[str, Any]:
         out = getattr(ap, "_last_out", None)
         if out is not None:
             return out.internals
+        known = self._probed.get(type(ap.controller))
+        return known if known is not None else self._probe_internals(ap, snap)
+
+    @staticmethod
+    def _probe_internals(ap: Any, snap: Any) -> dict[str, Any]:
+        """The controller's internals, to declare their fields before the first sample (ULog
+        formats come before the data): one step of a copy."""
         try:
             ctrl = copy.deepcopy(ap.controller)
             st = snap.state

@@ -29,6 +29,7 @@ def attach(ap: Any, log_dir: Path | None = None, log_rate_hz: float = 100.0) -> 
         services.append(LogServer(Path(log_dir), ap.sysid, busy=lambda: flog.current))
     _attach_router(ap, ap.router, services)
     if flog is not None:
+        flog.prime(ap)
         ap.after_tick.append(flog.on_tick)
     return flog
 
