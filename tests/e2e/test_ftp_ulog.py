@@ -107,6 +107,13 @@ def test_mavsdk_ftp_metadata_fuzz_and_ulog_download(tmp_path) -> None:
         assert res == LogFilesResult.SUCCESS, res
         onboard = next(logs.glob("*/*.ulg"))
         assert out.read_bytes() == onboard.read_bytes()
+        # ... and over FTP (/log, PX4's layout): the same bytes
+        remote = f"/log/{onboard.parent.name}/{onboard.name}"
+        got_dir = tmp_path / "ftp"
+        got_dir.mkdir()
+        res, _ = _async(lambda cb: f.download_async(remote, str(got_dir), True, cb), 60)
+        assert res == FtpResult.SUCCESS, res
+        assert (got_dir / onboard.name).read_bytes() == onboard.read_bytes()
         u = pyulog.ULog(str(out))
         assert not u.file_corruption
         vs = u.get_dataset("vehicle_state").data
