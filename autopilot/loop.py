@@ -88,9 +88,9 @@ class Autopilot:
     mission: MissionServer | None = None  # attach_mission()
     param_server: ParamServer | None = None  # attach_params()
     last_gcs_heartbeat_wall: float | None = None
-    # Called after every control tick, after the send, with the Autopilot (the flight log).
-    on_tick: Callable[[Autopilot], None] | None = None
-    flight_log: Any = None  # FlightLog (autopilot.flightlog), with --log-dir: closed at exit
+    # Called with the Autopilot after every control tick, after the send (the flight log).
+    after_tick: list[Callable[[Any], None]] = field(default_factory=list)
+    flight_log: Any = None  # autopilot.flightlog.FlightLog, with --log-dir (closed at exit)
     # the parts (built in __post_init__)
     router: GcsRouter = field(init=False)
     commands: CommandService = field(init=False)
@@ -400,8 +400,8 @@ class Autopilot:
                 t, state, out, self._last_out, health, self.failsafe, self.flight.armed,
                 self.estimator.name, self.controller_name, self._truth_state,
             )  # fmt: skip
-        if self.on_tick is not None:
-            self.on_tick(self)
+        for hook in self.after_tick:
+            hook(self)
 
     def _maybe_autostart(self, est_ok: bool) -> None:
         name = self.params.flight.autostart_trajectory
