@@ -14,15 +14,19 @@ import contextlib
 
 from pymavlink import mavutil
 
+from quadsil.linkurl import mavutil_target
+
 
 class Link:
     """One MAVLink endpoint given as a pymavlink connection string (udpout:host:port, ...)."""
 
     def __init__(self, url: str, sysid: int, compid: int, name: str) -> None:
         self.url, self.name = url, name
+        device, kwargs = mavutil_target(url)  # serial:/dev/ttyX:BAUD too
         self.conn = mavutil.mavlink_connection(
-            url, source_system=sysid, source_component=compid, dialect="common", autoreconnect=True
-        )
+            device, source_system=sysid, source_component=compid, dialect="common",
+            autoreconnect=True, **kwargs,
+        )  # fmt: skip
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
         self.bad_packets = 0

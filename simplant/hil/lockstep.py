@@ -5,9 +5,10 @@ integrates [t_k, t_k+1) with it. Simulated time runs as fast as the two ends ans
 
 - Datagram links: without an answer within `lockstep_timeout_s` (wall) step k's frames are
   re-sent (byte for byte, re-signed if signing is on): a step is never taken unanswered.
-- Stream links (TCP, serial) are reliable: nothing is re-sent (PX4 would not answer a
-  repeated time_usec); the wait goes on and `answer_waits` counts each timeout. When the
-  client disconnects the plant waits for the next one and sends it step k again.
+- Reliable links (TCP): nothing is re-sent (PX4 would not answer a repeated time_usec); the
+  wait goes on and `answer_waits` counts each timeout. When a TCP client disconnects the
+  plant waits for the next one and sends it step k again. Serial lines re-send as UDP does
+  (bytes are lost on line noise, and when the far end opens the port).
 - `freerun_until_answer` (PX4's boot): until the peer's first answer (again after each new
   stream client), step k goes out once per period of wall time and is taken with zero inputs
   when unanswered (`freerun_steps`); from the first answer on, strict lockstep. Answers older
@@ -65,7 +66,7 @@ def run_lockstep(srv: HilServer) -> None:
                 continue
             if booting:
                 break  # unanswered while the peer boots: take the step with zero inputs
-            if tr.stream:  # reliable: the answer is on its way or the peer is stuck
+            if tr.reliable:  # TCP: the answer is on its way or the peer is stuck
                 c.answer_waits += 1
                 sent_at = clock()
                 continue

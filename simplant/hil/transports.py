@@ -1,7 +1,8 @@
 """Link transports of the plant: UDP and a TCP server (its own), anything else via pymavlink.
 
 A transport has `fd` (pollable, or None; it may change, e.g. on a new TCP client), `listen`,
-`stream` (bytes, not datagrams: frames may split across reads; reliable, so never re-send),
+`stream` (bytes, not datagrams: frames may split across reads), `reliable` (TCP: nothing is
+lost, so a step is never re-sent; UDP and serial lines may lose bytes),
 `peer` (None: nobody to talk to yet / any more), `local_address`, `recv() -> bytes | None`
 (non-blocking), `accept_peer(silent_s)`, `send(buf)` and `close()`. Stream transports also
 count `connections` (clients accepted so far) so the server sees a new peer.
@@ -34,6 +35,7 @@ class UdpTransport:
     """
 
     stream = False
+    reliable = False
 
     def __init__(self, url: str) -> None:
         scheme, host, port = _host_port(url)
@@ -104,6 +106,7 @@ class TcpServerTransport:
     """
 
     stream = True
+    reliable = True
     listen = True
 
     def __init__(self, url: str) -> None:
@@ -197,18 +200,25 @@ class TcpServerTransport:
 
 
 class MavutilTransport:
-    """Any other pymavlink connection string (tcp:, serial ...), via mavutil: byte streams."""
+    """Any other link (tcp:HOST:PORT, serial:/dev/ttyX:BAUD, see quadsil.linkurl) via
+    pymavlink's mavutil: byte streams."""
 
     stream = True
 
     def __init__(self, url: str) -> None:
         from pymavlink import mavutil
 
-        self.conn = mavutil.mavlink_connection(url, dialect="common", autoreconnect=True)
+        from quadsil.linkurl import mavutil_target
+
+        device, kwargs = mavutil_target(url)
+        self.conn = mavutil.mavlink_connection(
+            device, dialect="common", autoreconnect=True, **kwargs
+        )
         self.fd = getattr(self.conn, "fd", None)
         self.listen = False
         self.peer = url
         self.connections = 1
+        self.reliable = url.startswith("tcp:")  # serial lines lose bytes (and on open)
 
     @property
     def local_address(self) -> Any:

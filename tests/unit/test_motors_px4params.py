@@ -121,3 +121,17 @@ def test_parameter_file_errors_name_file_and_line(tmp_path):
     f.write_text("# ok\nMPC_THR_HOVER=0.5\nnot a parameter\n")
     with pytest.raises(ValueError, match=r"bad.params:3: expected NAME=value"):
         read_params(f)
+
+
+def test_px4_missing_names_both_places(tmp_path, monkeypatch):
+    from groundstation import sitl_px4
+
+    monkeypatch.setenv("QUADSIL_PEERS", str(tmp_path / "nowhere"))
+    monkeypatch.setattr(sitl_px4, "REPO_DIR", tmp_path / "repo")
+    with pytest.raises(sitl_px4.Px4Missing) as e:
+        sitl_px4.find_peers()
+    msg = str(e.value)
+    assert str(tmp_path / "nowhere") in msg and str(tmp_path / "shared" / "peers") in msg
+    with pytest.raises(sitl_px4.Px4Missing):  # before anything is started
+        sitl_px4.Px4Sitl(sitl_px4.Px4SitlConfig(log_dir=tmp_path / "run")).start()
+    assert not (tmp_path / "run" / "simplant.log").exists()
