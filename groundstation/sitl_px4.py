@@ -304,3 +304,37 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
             codes = sitl.stop()
     console.print(f"stopped: {codes}")
     return codes
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m groundstation.sitl_px4`: the launcher on its own (what `gs sitl --autopilot
+    px4` runs)."""
+    import argparse
+
+    from rich.console import Console
+
+    p = argparse.ArgumentParser(prog="python -m groundstation.sitl_px4", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--instance", type=int, default=1, help="PX4 instance I (ports + I)")
+    p.add_argument("--log-dir", type=Path, default=Path("runs/sitl"), help="run folder")
+    p.add_argument("--scenario", default="hover", help="simplant scenario")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--realtime", action="store_true", help="simplant on the wall clock")
+    p.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
+    p.add_argument("--timeout", type=float, default=60.0, help="wait S for PX4 to be ready")
+    a = p.parse_args(argv)
+    if not 0 <= a.instance <= 9:
+        p.error("--instance must be in 0..9 (PX4 SITL's)")
+    cfg = Px4SitlConfig(instance=a.instance, lockstep=not a.realtime, scenario=a.scenario,
+                        seed=a.seed, log_dir=a.log_dir)  # fmt: skip
+    console = Console()
+    try:
+        run_px4_sitl(cfg, a.timeout, a.duration, console)
+    except GsError as e:
+        console.print(f"[red]error:[/] {e}")
+        return e.code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -32,7 +32,7 @@ INSTANCES: dict[str, int] = {
     "px4_differential": 4,
     "px4_sih_gs": 5,
     "px4_ftp": 6,
-    "px4_bench": 7,
+    "px4_sitl_launcher": 7,  # px4-plant (was px4_bench: gs bench --autopilot px4 not done)
     "px4_sih_mavsdk": 8,
     "arducopter_differential": 1,
     "arducopter_gs": 2,

@@ -1,0 +1,64 @@
+"""The PX4 launcher as a process (`python -m groundstation.sitl_px4`, what `gs sitl
+--autopilot px4` runs): both children in one run folder, ready, and SIGTERM stops both."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from quadsil import supervise
+from tests.peers import INSTANCES, require_px4
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_launcher_starts_both_in_one_folder_and_sigterm_stops_both(tmp_path):
+    peers = require_px4()
+    run = tmp_path / "run"
+    env = supervise.python_env(QUADSIL_PEERS=str(peers))
+    p = supervise.spawn(
+        [sys.executable, "-m", "groundstation.sitl_px4", "--instance",
+         str(INSTANCES["px4_sitl_launcher"]), "--log-dir", str(run)],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    out = []
+    try:
+        end = time.monotonic() + 60
+        for line in p.stdout:
+            out.append(line)
+            if "Ctrl-C stops both" in line or time.monotonic() > end:
+                break
+        assert any("PX4 on simplant ready" in x for x in out), "".join(out)
+        for f in ("simplant.log", "px4.log", "plant.csv"):
+            assert (run / f).exists(), f
+        os.kill(p.pid, signal.SIGTERM)
+        rest, _ = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            supervise.stop(p, 5.0)
+    assert p.returncode == 0, "".join(out) + rest
+    assert "stopped: {'px4'" in rest and "'simplant': 0" in rest, rest
+    assert "Exiting" in (run / "px4.log").read_text()
+    assert "simplant: stats" in (run / "simplant.log").read_text()
+
+
+def test_launcher_without_px4_names_both_places(tmp_path):
+    if (REPO.parent / "shared" / "peers" / "px4").exists():
+        pytest.skip("../shared/peers holds PX4 here: it cannot be missing (see the unit test)")
+    env = supervise.python_env(QUADSIL_PEERS=str(tmp_path / "nowhere"))
+    r = subprocess.run(
+        [sys.executable, "-m", "groundstation.sitl_px4", "--log-dir", str(tmp_path / "run")],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    shown = " ".join((r.stdout + r.stderr).split())  # rich wraps long lines
+    assert r.returncode == 1
+    assert "PX4 SITL not found" in shown and str(tmp_path / "nowhere") in shown
+    assert not (tmp_path / "run" / "simplant.log").exists()
