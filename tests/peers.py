@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 INSTANCES: dict[str, int] = {
     "px4_simplant": 1,
     "px4_simplant_offboard": 2,
-    "px4_compare": 3,
+    "px4_gs_simplant": 3,  # px4-plant (was px4_compare: make compare not done)
     "px4_differential": 4,
     "px4_sih_gs": 5,
     "px4_ftp": 6,
