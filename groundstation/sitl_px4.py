@@ -114,6 +114,9 @@ class Px4SitlConfig:
     log_dir: Path = field(default_factory=lambda: Path("runs/sitl"))
     python: str = sys.executable
     peers: Path | None = None  # None: find_peers()
+    # lockstep held to F x real time (simplant --speed-factor, PX4_SIM_SPEED_FACTOR for PX4);
+    # "max": as fast as both answer (tests)
+    speed_factor: str = "1"
 
     @property
     def sysid(self) -> int:
@@ -139,6 +142,8 @@ class Px4SitlConfig:
             a += ["--scenario", self.scenario]
         if not self.lockstep:
             a.append("--realtime")
+        else:
+            a += ["--speed-factor", self.speed_factor]
         if self.seed is not None:
             a += ["--seed", str(self.seed)]
         if self.ideal:
@@ -147,6 +152,9 @@ class Px4SitlConfig:
 
     def px4_env(self) -> dict[str, str]:
         env = dict(os.environ, PX4_SIM_MODEL=PX4_MODEL)
+        env.pop("PX4_SIM_SPEED_FACTOR", None)  # PX4 follows the plant's clock in lockstep
+        if self.lockstep and self.speed_factor not in ("max", "inf"):
+            env["PX4_SIM_SPEED_FACTOR"] = self.speed_factor
         for k, v in {**read_params(self.params_file), **self.params}.items():
             env[f"PX4_PARAM_{k}"] = str(v)
         return env
@@ -322,11 +330,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime", action="store_true", help="simplant on the wall clock")
     p.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
     p.add_argument("--timeout", type=float, default=60.0, help="wait S for PX4 to be ready")
+    p.add_argument("--speed-factor", default="1", help="lockstep at F x real time, or max")
     a = p.parse_args(argv)
     if not 0 <= a.instance <= 9:
         p.error("--instance must be in 0..9 (PX4 SITL's)")
     cfg = Px4SitlConfig(instance=a.instance, lockstep=not a.realtime, scenario=a.scenario,
-                        seed=a.seed, log_dir=a.log_dir)  # fmt: skip
+                        seed=a.seed, log_dir=a.log_dir, speed_factor=a.speed_factor)  # fmt: skip
     console = Console()
     try:
         run_px4_sitl(cfg, a.timeout, a.duration, console)

@@ -46,8 +46,11 @@ def _run(targets: tuple[str, ...]) -> tuple[dict, dict]:
         phase = bench.run_phase("hover", cfg, 4.0, Path(d))
     rep = bench.build_report(cfg, [phase], os.getloadavg(), "test")
     # The stalled process reads the datagram that waited for it just after SIGCONT.
-    near = [ev for ev in rep["late_events"]
-            if at[0] <= ev["t_s"] <= at[0] + STALL_S + 0.2 and ev["error_us"] >= 0.8e6 * STALL_S]
+    near = [
+        ev
+        for ev in rep["late_events"]
+        if at[0] <= ev["t_s"] <= at[0] + STALL_S + 0.2 and ev["error_us"] >= 0.8e6 * STALL_S
+    ]
     assert near, f"no late iteration of >= 4 ms after the stall: {rep['late_events'][:20]}"
     return rep, max(near, key=lambda ev: ev["error_us"])
 

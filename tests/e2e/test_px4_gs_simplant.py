@@ -55,8 +55,8 @@ def test_gs_arm_takeoff_goto_land_fly_px4_on_simplant(tmp_path):
     peers = require_px4()
     # PX4 disarms 10 s (simulated) after an arming without take-off: two gs processes can
     # take longer than that to start on a busy machine (lockstep runs ~1.2x real time)
-    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=tmp_path, peers=peers, seed=3,
-                        params={"COM_DISARM_PRFLT": "60"})  # fmt: skip
+    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=tmp_path, peers=peers, speed_factor="max",
+                        seed=3, params={"COM_DISARM_PRFLT": "60"})  # fmt: skip
     url = cfg.api_url
     target = (GOTO_NEU[0], GOTO_NEU[1], -GOTO_NEU[2])
     with Px4Sitl(cfg) as sitl:

@@ -41,7 +41,7 @@ def reference_ned(t: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple
 def offboard(tmp_path_factory):
     peers = require_px4()
     log_dir = tmp_path_factory.mktemp("px4_offboard")
-    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, seed=2,
+    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, speed_factor="max", seed=2,
                         params={"MIS_TAKEOFF_ALT": str(Z0_M)})  # fmt: skip
     flown: list[tuple[float, float]] = []  # (PX4 time s, reference time s)
     with Px4Sitl(cfg) as sitl:

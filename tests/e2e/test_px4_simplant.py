@@ -76,7 +76,7 @@ class Truth:
 def flight(tmp_path_factory):
     peers = require_px4()
     log_dir = tmp_path_factory.mktemp("px4_simplant")
-    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, seed=1)
+    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, speed_factor="max", seed=1)
     rec: dict = {"pos": [], "att": []}
     t_wall = time.monotonic()
     with Px4Sitl(cfg) as sitl:
