@@ -314,6 +314,17 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
     return codes
 
 
+def sitl_command(instance: int, realtime: bool, scenario: str | None, seed: int | None,
+                 log_dir: Path, duration_s: float | None, ready_timeout_s: float, console,
+                 speed_factor: str = "1") -> dict[str, int]:  # fmt: skip
+    """`gs sitl --autopilot px4 --instance I`: the CLI's whole hook is a call to this."""
+    if not 0 <= instance <= 9:
+        raise GsError(f"--instance {instance}: PX4 SITL takes 0..9")
+    cfg = Px4SitlConfig(instance=instance, lockstep=not realtime, scenario=scenario, seed=seed,
+                        log_dir=log_dir, speed_factor=speed_factor)  # fmt: skip
+    return run_px4_sitl(cfg, ready_timeout_s, duration_s, console)
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m groundstation.sitl_px4`: the launcher on its own (what `gs sitl --autopilot
     px4` runs)."""
@@ -332,15 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=60.0, help="wait S for PX4 to be ready")
     p.add_argument("--speed-factor", default="1", help="lockstep at F x real time, or max")
     a = p.parse_args(argv)
-    if not 0 <= a.instance <= 9:
-        p.error("--instance must be in 0..9 (PX4 SITL's)")
-    cfg = Px4SitlConfig(instance=a.instance, lockstep=not a.realtime, scenario=a.scenario,
-                        seed=a.seed, log_dir=a.log_dir, speed_factor=a.speed_factor)  # fmt: skip
     console = Console()
     try:
-        run_px4_sitl(cfg, a.timeout, a.duration, console)
+        sitl_command(a.instance, a.realtime, a.scenario, a.seed, a.log_dir, a.duration,
+                     a.timeout, console, a.speed_factor)  # fmt: skip
     except GsError as e:
-        console.print(f"[red]error:[/] {e}")
+        Console(stderr=True).print(f"[red]error:[/] {e}")
         return e.code
     return 0
 
