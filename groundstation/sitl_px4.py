@@ -117,6 +117,7 @@ class Px4SitlConfig:
     # lockstep held to F x real time (simplant --speed-factor, PX4_SIM_SPEED_FACTOR for PX4);
     # "max": as fast as both answer (tests)
     speed_factor: str = "1"
+    plant_args: list[str] = field(default_factory=list)  # more simplant options (--duration)
 
     @property
     def sysid(self) -> int:
@@ -148,7 +149,7 @@ class Px4SitlConfig:
             a += ["--seed", str(self.seed)]
         if self.ideal:
             a.append("--ideal")
-        return a
+        return a + list(self.plant_args)
 
     def px4_env(self) -> dict[str, str]:
         env = dict(os.environ, PX4_SIM_MODEL=PX4_MODEL)
