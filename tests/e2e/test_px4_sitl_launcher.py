@@ -62,3 +62,26 @@ def test_launcher_without_px4_names_both_places(tmp_path):
     assert r.returncode == 1
     assert "PX4 SITL not found" in shown and str(tmp_path / "nowhere") in shown
     assert not (tmp_path / "run" / "simplant.log").exists()
+
+
+def test_simplant_waits_for_a_px4_that_never_connects_and_stops_cleanly():
+    from tests.conftest import free_tcp_port
+
+    port = free_tcp_port()
+    p = supervise.spawn(
+        [sys.executable, "-m", "simplant", "--px4", "--link", f"tcpin:127.0.0.1:{port}"],
+        cwd=REPO, env=supervise.python_env(), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        first = p.stdout.readline()
+        assert f"tcpin:127.0.0.1:{port}" in first and "free-run" in first, first
+        time.sleep(1.0)  # nobody connects: it waits, neither stepping nor spinning out
+        assert p.poll() is None
+        os.kill(p.pid, signal.SIGTERM)
+        rest, _ = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            supervise.stop(p, 5.0)
+    assert p.returncode == 0, rest
+    assert "after 0 steps" in rest and '"disconnects": 0' in rest
