@@ -28,11 +28,11 @@ REPO = Path(__file__).resolve().parents[1]
 INSTANCES: dict[str, int] = {
     "px4_simplant": 1,
     "px4_simplant_offboard": 2,
-    "px4_compare": 3,
+    "px4_gs_simplant": 3,  # px4-plant (was px4_compare: make compare not done)
     "px4_differential": 4,
     "px4_sih_gs": 5,
     "px4_ftp": 6,
-    "px4_bench": 7,
+    "px4_sitl_launcher": 7,  # px4-plant (was px4_bench: gs bench --autopilot px4 not done)
     "px4_sih_mavsdk": 8,
     "arducopter_differential": 1,
     "arducopter_gs": 2,
