@@ -60,7 +60,13 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def build_pair(tmp: Path, zenoh: bool, rate_hz: float = 500.0, params_toml: str = HOVER_PARAMS):
+def build_pair(
+    tmp: Path,
+    zenoh: bool,
+    rate_hz: float = 500.0,
+    params_toml: str = HOVER_PARAMS,
+    scenario: str | Path = "hover",
+):
     params = tmp / "hover.toml"
     params.write_text(params_toml)
     argv = ["--plant", f"udpout:127.0.0.1:{_free_udp_port()}", "--gcs", "none", "--api", "none",
@@ -69,7 +75,7 @@ def build_pair(tmp: Path, zenoh: bool, rate_hz: float = 500.0, params_toml: str 
     ap, _ = ap_cli.build(ap_cli.parse_args(argv))
     cap = _Capture()
     ap.plant.mav.file = cap
-    plant = Plant.from_files(scenario="hover", seed=1)
+    plant = Plant.from_files(scenario=scenario, seed=1)
     srv = HilServer(plant, HilConfig(link="udpin:127.0.0.1:0", rate_hz=rate_hz))
     srv.transport = _NoTransport()  # type: ignore[assignment]
     return srv, ap, cap

@@ -32,6 +32,7 @@ from autopilot.estimation.measurements import (
     OdometryMeasurement,
     StateQuaternionMeasurement,
 )
+from autopilot.estimation.output import GyroLowPass, OutputPredictor
 from autopilot.estimation.params import EstimatorParams
 from autopilot.types import VehicleState
 from quadsil.atmosphere import alt_m_from_pressure_hpa
@@ -80,6 +81,9 @@ class InsEstimator:
         self.gps_tilt_until_usec = -1
         self.last_gps_tilt_usec = -1
         self.body_rate_frd: tuple[float, ...] = (0.0, 0.0, 0.0)
+        op = self.params.output
+        self.out = OutputPredictor(op.tau_vel_s, op.tau_pos_s)
+        self.gyro_lp = GyroLowPass(op.gyro_cutoff_hz, 500.0)
         self.cum_rf = [0.0, 0.0, 0.0]  # integral of R f dt, world NED, m/s
         n_hist = int(HISTORY_S * 1000) + 8  # up to 1 kHz IMU
         self.history: deque[list[float]] = deque(maxlen=n_hist)
@@ -196,7 +200,7 @@ class InsEstimator:
                 self._track_tilt(e, dt)
             else:
                 att.eps_tilt = (0.0, 0.0, 0.0)
-        self.body_rate_frd = att.propagate(w, dt)
+        self.body_rate_frd = self.gyro_lp.apply(att.propagate(w, dt), dt)
         r = att.r
         an = r[0] * fx + r[1] * fy + r[2] * fz
         ae = r[3] * fx + r[4] * fy + r[5] * fz
@@ -209,6 +213,9 @@ class InsEstimator:
             ne, d = self.kf_ne, self.kf_d
             ne.predict((an, ae), dt)
             d.predict((ad + G_MPS2,), dt)
+            # the output predictor integrates the same input (bias removed) and follows the KF
+            a_o = (an - ne.b[0], ae - ne.b[1], ad + G_MPS2 - d.b[0])
+            self.out.step(a_o, self.kf_position_ned(), self.kf_velocity_ned(), dt)
             self.history.append(
                 [t, ne.p[0], ne.p[1], d.p[0], ne.v[0], ne.v[1], d.v[0], c[0], c[1], c[2]]
             )
@@ -331,7 +338,13 @@ class InsEstimator:
         d.clamp_bias(2.0)
         if reset:
             self.counters["resets"] += 1
+            p0, v0 = self.kf_position_ned(), self.kf_velocity_ned()
             self._init_position((pn, pe, pd), v, r_pos, r_alt, r_vel)
+            # a reset is a jump, not a correction to spread (EKF2 moves its output too)
+            self.out.shift(
+                [a - b for a, b in zip(self.kf_position_ned(), p0, strict=True)],
+                [a - b for a, b in zip(self.kf_velocity_ned(), v0, strict=True)],
+            )
             self._latch("GPS innovations beyond gate: position/velocity reset to GPS", t)
         else:
             after = (ne.p[0], ne.p[1], d.p[0], ne.v[0], ne.v[1], d.v[0])
@@ -405,11 +418,25 @@ class InsEstimator:
         return None
 
     # ------------------------------------------------------------------ outputs
-    def position_ned(self) -> tuple[float, float, float]:
+    def kf_position_ned(self) -> tuple[float, float, float]:
+        """The Kalman filter's position (m, NED): steps at each fusion."""
         return (self.kf_ne.p[0], self.kf_ne.p[1], self.kf_d.p[0])
 
-    def velocity_ned(self) -> tuple[float, float, float]:
+    def kf_velocity_ned(self) -> tuple[float, float, float]:
         return (self.kf_ne.v[0], self.kf_ne.v[1], self.kf_d.v[0])
+
+    def position_ned(self) -> tuple[float, float, float]:
+        """What the controller sees (m, NED): the output predictor's, unless switched off."""
+        o = self.out
+        if self.params.output.predictor and o.ready:
+            return (o.p[0], o.p[1], o.p[2])
+        return self.kf_position_ned()
+
+    def velocity_ned(self) -> tuple[float, float, float]:
+        o = self.out
+        if self.params.output.predictor and o.ready:
+            return (o.v[0], o.v[1], o.v[2])
+        return self.kf_velocity_ned()
 
     def state(self) -> VehicleState:
         if self._state_cache is None:

@@ -22,6 +22,7 @@ from autopilot.estimation.measurements import (
     OdometryMeasurement,
     StateQuaternionMeasurement,
 )
+from autopilot.estimation.output import GyroLowPass, OutputPredictor
 from autopilot.estimation.params import EstimatorParams
 from autopilot.types import VehicleState
 from quadsil.frames import GeoOrigin, quat_to_rotmat
@@ -62,6 +63,9 @@ class MocapEstimator:
         self.last_odom_usec = -1
         self.last_time_usec = 0
         self.body_rate_frd: tuple[float, ...] = (0.0, 0.0, 0.0)
+        op = self.params.output
+        self.out = OutputPredictor(op.tau_vel_s, op.tau_pos_s)
+        self.gyro_lp = GyroLowPass(op.gyro_cutoff_hz, 500.0)
         self.gate = Gate(p.pos_gate_sigma)
         self.counters = {"imu": 0, "odometry": 0, "rejected_nonfinite": 0, "resets": 0}
         self._cache: VehicleState | None = None
@@ -85,17 +89,19 @@ class MocapEstimator:
             return
         dt = min((t - self.last_imu_usec) * 1e-6, 0.02)
         self.last_imu_usec = t
-        self.body_rate_frd = self.att.propagate(w, dt)
+        self.body_rate_frd = self.gyro_lp.apply(self.att.propagate(w, dt), dt)
         r = self.att.r
         fx, fy, fz = f
-        self.kf.predict(
-            (
-                r[0] * fx + r[1] * fy + r[2] * fz,
-                r[3] * fx + r[4] * fy + r[5] * fz,
-                r[6] * fx + r[7] * fy + r[8] * fz + G_MPS2,
-            ),
-            dt,
+        a = (
+            r[0] * fx + r[1] * fy + r[2] * fz,
+            r[3] * fx + r[4] * fy + r[5] * fz,
+            r[6] * fx + r[7] * fy + r[8] * fz + G_MPS2,
         )
+        kf = self.kf
+        kf.predict(a, dt)
+        # the output predictor integrates the same input (bias removed) and follows the KF
+        b = kf.b
+        self.out.step((a[0] - b[0], a[1] - b[1], a[2] - b[2]), kf.p, kf.v, dt)
         self._cache = None
 
     def on_odometry(self, m: OdometryMeasurement) -> None:
@@ -132,7 +138,9 @@ class MocapEstimator:
             kf.clamp_bias(2.0)
         elif self.gate.failing_for_s(t) > self.params.health.gate_fail_s:
             self.counters["resets"] += 1
+            p0 = list(kf.p)
             kf.init(pos, list(kf.v), r_var, kf.p11, kf.p22, 0.0)
+            self.out.shift([pos[i] - p0[i] for i in range(3)], (0.0, 0.0, 0.0))
             self.gate.clear()
         self._cache = None
 
@@ -145,9 +153,13 @@ class MocapEstimator:
 
     def state(self) -> VehicleState:
         if self._cache is None:
-            kf = self.kf
+            kf, o = self.kf, self.out
+            use = self.params.output.predictor and o.ready
             self._cache = vehicle_state_from_ned(
-                tuple(kf.p), tuple(kf.v), self.att.q, self.body_rate_frd
+                tuple(o.p if use else kf.p),
+                tuple(o.v if use else kf.v),
+                self.att.q,
+                self.body_rate_frd,
             )
         return self._cache
 

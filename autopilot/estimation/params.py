@@ -220,6 +220,46 @@ class MocapParams:
 
 
 @dataclass(frozen=True)
+class OutputParams:
+    """What the controller sees (ekf and mocap): the output predictor and the gyro low-pass
+    (`output.py`; PX4's EKF2_TAU_VEL, EKF2_TAU_POS, IMU_GYRO_CUTOFF)."""
+
+    predictor: bool = field(
+        default=True,
+        metadata=spec(
+            doc="feed the controller the output predictor (false: the filter's state, which "
+            "steps at every fusion)"
+        ),
+    )
+    tau_vel_s: float = field(
+        default=0.25,
+        metadata=spec(
+            doc="time constant spreading the velocity corrections (EKF2_TAU_VEL)",
+            min=0.001,
+            max=10.0,
+            unit="s",
+        ),
+    )
+    tau_pos_s: float = field(
+        default=0.25,
+        metadata=spec(
+            doc="time constant spreading the position corrections (EKF2_TAU_POS)",
+            min=0.001,
+            max=10.0,
+            unit="s",
+        ),
+    )
+    gyro_cutoff_hz: float = field(
+        default=40.0,
+        metadata=spec(
+            doc="2nd-order Butterworth on the controller's body rates, 0 = off (IMU_GYRO_CUTOFF)",
+            min=0.0,
+            unit="Hz",
+        ),
+    )
+
+
+@dataclass(frozen=True)
 class EstimatorParams:
     """Top level of estimator.toml."""
 
@@ -230,6 +270,7 @@ class EstimatorParams:
     health: HealthParams = field(default_factory=HealthParams)
     ekf: EkfParams = field(default_factory=EkfParams)
     mocap: MocapParams = field(default_factory=MocapParams)
+    output: OutputParams = field(default_factory=OutputParams)
 
 
 def load_params(path: str | Path | None = None) -> EstimatorParams:

@@ -35,7 +35,12 @@ class TrajectoryLike(Protocol):
 
 
 TOUCHDOWN_NONE, TOUCHDOWN_MAYBE, TOUCHDOWN_LANDED = 0, 1, 2
-MAYBE_LANDED_FRAC = 0.5  # of land_detect_time_s: idle the motors, then confirm
+# Ground contact (still and low thrust) for this long = "maybe landed": motors to idle at once.
+# The plant's ground holds the vehicle (rates zero), so every moment the attitude loop sends
+# after contact pushes against the ground and its observers read the missing response as a
+# disturbance: at half of land_detect_time_s (0.5 s) they had wound the moments into their
+# 8 N m limit for ~half the steps to disarm. 20 ms filters a single-sample "still".
+GROUND_CONTACT_S = 0.02
 
 
 @dataclass
@@ -442,8 +447,8 @@ class FlightLogic:
         )
 
     def _touchdown(self, t_s: float, s: VehicleState) -> int:
-        """TOUCHDOWN_NONE, _MAYBE (still and low thrust for MAYBE_LANDED_FRAC of the detection
-        time) or _LANDED (for all of it)."""
+        """TOUCHDOWN_NONE, _MAYBE (ground contact: still and low thrust for GROUND_CONTACT_S)
+        or _LANDED (for all of land_detect_time_s)."""
         p = self.params
         v = s.velocity_mps
         still = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) < p.land_detect_speed_mps
@@ -454,7 +459,7 @@ class FlightLogic:
             held = t_s - self._land_since
             if held >= p.land_detect_time_s:
                 return TOUCHDOWN_LANDED
-            return TOUCHDOWN_MAYBE if held >= MAYBE_LANDED_FRAC * p.land_detect_time_s else 0
+            return TOUCHDOWN_MAYBE if held >= GROUND_CONTACT_S else TOUCHDOWN_NONE
         self._land_since = None
         return TOUCHDOWN_NONE
 

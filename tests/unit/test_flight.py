@@ -7,7 +7,12 @@ import math
 import pytest
 
 from autopilot.flight.governor import Limits, Segment
-from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, FlightLogic
+from autopilot.flight.logic import (
+    GROUND_CONTACT_S,
+    LANDED_IN_AIR,
+    LANDED_ON_GROUND,
+    FlightLogic,
+)
 from autopilot.params import FlightParams
 from autopilot.trajectory.waypoints import quintic_coeffs, quintic_eval
 from autopilot.types import Reference, VehicleState
@@ -135,9 +140,9 @@ def _landing_on_ground(fl: FlightLogic) -> float:
 
 
 def test_maybe_landed_idles_the_motors_then_disarms() -> None:
-    # PX4's land detector: still + low thrust for half the detection time -> "maybe landed",
-    # motors to idle (no pushing, no saturated moments against the ground) while still armed;
-    # for the whole detection time -> landed, disarmed.
+    # PX4's land detector: ground contact (still + low thrust for GROUND_CONTACT_S) -> "maybe
+    # landed", motors to idle at once (no pushing, no saturated moments against the ground)
+    # while still armed; for the whole detection time -> landed, disarmed.
     fl = _logic()
     t0 = _landing_on_ground(fl)
     p = fl.params
@@ -150,10 +155,10 @@ def test_maybe_landed_idles_the_motors_then_disarms() -> None:
         t += 0.01
     idle = [tt for tt, on, armed in outs if not on and armed]
     assert idle, "no maybe-landed phase"
-    # idles from 0.5 s (landing starts counting) + half the detection time
-    assert idle[0] == pytest.approx(t0 + 0.5 + 0.5 * p.land_detect_time_s, abs=0.03)
+    # idles from 0.5 s (landing starts counting) + the ground-contact time
+    assert idle[0] == pytest.approx(t0 + 0.5 + GROUND_CONTACT_S, abs=0.03)
     assert not fl.armed and fl.landed_state == LANDED_ON_GROUND
-    assert t - idle[0] == pytest.approx(0.5 * p.land_detect_time_s, abs=0.03)
+    assert t - idle[0] == pytest.approx(p.land_detect_time_s - GROUND_CONTACT_S, abs=0.03)
 
 
 def test_maybe_landed_false_alarm_resumes_control() -> None:
