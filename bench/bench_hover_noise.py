@@ -2,7 +2,8 @@
 how the paper's run through the processes tracks on each estimator.
 
     .venv/bin/python -m bench.bench_hover_noise [--json results/bench/hover_noise.json]
-        [--controllers ft,pid,smc] [--estimators ekf,mocap,truth] [--no-sil] [--ablation]
+        [--controllers ft,pid,smc] [--estimators ekf,mocap,truth] [--airs calm,wind]
+        [--sil processes|inprocess|none] [--no-land] [--ablation]
         [--estimator-params FILE]
 
 Hover: the in-process pair of `bench.bench_exchange` (the real plant and the real autopilot,
@@ -159,9 +160,37 @@ def sil_paper(estimator: str, controller: str, estimator_params: Path | None = N
             f'[loop]\nrate_hz = 1000.0\n\n[estimator]\nname = "{estimator}"\n'
             f'params = "{est}"\n\n[flight]\nautostart_trajectory = "paper"\n'
         )
-        run = run_sil(params=params, rate_hz=1000.0, controller=controller)
+        run = run_sil(params=params, rate_hz=1000.0, controller=controller,
+                      timeout_s=1800.0)  # fmt: skip
     rms = tracking_metrics(run)["rms_position_error_m"]
     return math.nan if rms is None else float(rms)
+
+
+def paper_inprocess(estimator: str, controller: str, estimator_params: Path | None = None) -> float:
+    """The same run with the in-process pair of bench_exchange (the same plant and autopilot
+    objects, no sockets, no processes): on ground truth it gives the processes' 1.02 cm, at a
+    fraction of the cost on a loaded machine (`--sil inprocess`)."""
+    from experiments.sil import HERE
+
+    est = estimator_params or HERE / "estimator_paper.toml"
+    rate = 1000.0
+    with tempfile.TemporaryDirectory() as d:
+        params = (f'[loop]\nrate_hz = {rate}\n\n[estimator]\nname = "{estimator}"\n'
+                  f'params = "{est}"\n\n[controller]\nname = "{controller}"\n\n'
+                  '[flight]\nautostart_trajectory = "paper"\n')  # fmt: skip
+        srv, ap, cap = build_pair(Path(d), False, rate_hz=rate, params_toml=params,
+                                  scenario="paper")  # fmt: skip
+        sq = []
+        try:
+            for k in range(round(20.0 * rate)):
+                step_pair(srv, ap, cap, k)
+                t = (k + 1) / rate
+                if t >= 5.0:
+                    x, y, z = srv.state.position_m
+                    sq.append((x - math.sin(t)) ** 2 + (y - math.cos(t)) ** 2 + (z + 0.3 * t) ** 2)
+        finally:
+            ap.close()
+    return math.sqrt(sum(sq) / len(sq))
 
 
 def _fmt(x: float, nd: int = 3) -> str:
@@ -170,11 +199,15 @@ def _fmt(x: float, nd: int = 3) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--json", type=Path, default=ROOT / "results" / "bench" / "hover_noise.json",
+                    help="write the figures here (default: %(default)s)")  # fmt: skip
     ap.add_argument("--controllers", default="ft,pid,smc")
     ap.add_argument("--estimators", default="ekf,mocap,truth")
     ap.add_argument("--airs", default="calm,wind")
-    ap.add_argument("--no-sil", action="store_true", help="skip the paper runs through processes")
+    ap.add_argument("--sil", choices=("processes", "inprocess", "none"), default="processes",
+                    help="the paper's run through the processes (experiments.sil), with the "
+                    "in-process pair, or not at all")  # fmt: skip
+    ap.add_argument("--no-sil", action="store_true", help="same as --sil none")
     ap.add_argument("--no-land", action="store_true", help="skip the landing after each hover")
     ap.add_argument("--ablation", action="store_true", help="also the ft ablation rows (ekf)")
     ap.add_argument("--estimator-params", type=Path, help="an estimator TOML for every row")
@@ -206,11 +239,15 @@ def main(argv: list[str] | None = None) -> int:
                          "ablation": part, **r})  # fmt: skip
             print(f"{label:28s} roll sd {r['roll_std_deg']:.3f} deg, u2 sd {r['u2_std_nm']:.3f}")
     sil: list[dict] = []
-    if not a.no_sil:
-        print("paper through the processes (lockstep 1 kHz): RMS position error, t in [5, 20] s")
+    if a.no_sil:
+        a.sil = "none"
+    if a.sil != "none":
+        how = "the processes (lockstep" if a.sil == "processes" else "the in-process pair ("
+        print(f"paper through {how} 1 kHz): RMS position error, t in [5, 20] s")
+        fly = sil_paper if a.sil == "processes" else paper_inprocess
         for c in ctrls:
             for e in ests:
-                rms = sil_paper(e, c, a.estimator_params)
+                rms = fly(e, c, a.estimator_params)
                 sil.append({"controller": c, "estimator": e, "sil_rms_position_error_m": rms})
                 print(f"  {c:5s} {e:6s} {rms * 100:6.2f} cm", flush=True)
     print(f"({time.monotonic() - t0:.0f} s)")
@@ -218,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         out = {"command": "python -m bench.bench_hover_noise --json " + str(a.json),
                "settle_s": SETTLE_S, "hover_s": HOVER_S, "wind": WIND, "targets": TARGETS,
-               "hover": rows, "sil_paper": sil}  # fmt: skip
+               "hover": rows, "sil": a.sil, "sil_paper": sil}  # fmt: skip
         a.json.write_text(json.dumps(out, indent=2, allow_nan=True) + "\n")
         print(f"wrote {a.json}")
     return 0

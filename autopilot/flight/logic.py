@@ -41,6 +41,12 @@ TOUCHDOWN_NONE, TOUCHDOWN_MAYBE, TOUCHDOWN_LANDED = 0, 1, 2
 # disturbance: at half of land_detect_time_s (0.5 s) they had wound the moments into their
 # 8 N m limit for ~half the steps to disarm. 20 ms filters a single-sample "still".
 GROUND_CONTACT_S = 0.02
+# Held up: thrust below land_detect_thrust_frac m g accelerates a free vehicle down at
+# (1 - frac) g or more; on the ground its descent only slows. So low thrust with the (low-passed)
+# vertical acceleration above half of that is contact too, before the estimate is "still": the
+# estimate's descent speed decays over ~0.3 s after an inelastic touchdown, and meanwhile
+# the attitude loop chased the tilt a thrust vector near zero asks for into its limits.
+VZ_RATE_TAU_S = 0.05  # low-pass of d(vz)/dt: 1 cm/s quantisation (truth) -> 0.2 m/s^2
 
 
 @dataclass
@@ -76,6 +82,8 @@ class FlightLogic:
     _traj_t0: float = 0.0
     _traj_name: str = ""
     _land_since: float | None = None
+    _vz_prev: tuple[float, float] | None = None  # (t, vz) of the last tick, for d(vz)/dt
+    _vz_rate: float = 0.0  # low-passed d(vz)/dt of the estimate, m/s^2 (up positive)
     _t: float = 0.0
     _state: VehicleState = field(default_factory=VehicleState)
     _was_idle: bool = True
@@ -453,15 +461,27 @@ class FlightLogic:
         v = s.velocity_mps
         still = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) < p.land_detect_speed_mps
         low_thrust = self._u1_last < p.land_detect_thrust_frac * self.hover_thrust_n
-        if still and low_thrust and (t_s - self._land_t0) > 0.5:
+        held_up = self._vz_rate_mps2(t_s, v[2]) > -0.5 * (1.0 - p.land_detect_thrust_frac) * 9.81
+        if low_thrust and (still or held_up) and (t_s - self._land_t0) > 0.5:
             if self._land_since is None:
                 self._land_since = t_s
             held = t_s - self._land_since
-            if held >= p.land_detect_time_s:
+            if held >= p.land_detect_time_s and still:
                 return TOUCHDOWN_LANDED
             return TOUCHDOWN_MAYBE if held >= GROUND_CONTACT_S else TOUCHDOWN_NONE
         self._land_since = None
         return TOUCHDOWN_NONE
+
+    def _vz_rate_mps2(self, t_s: float, vz_mps: float) -> float:
+        """Low-passed d(vz)/dt of the estimate (m/s^2), restarted after a pause in the ticks."""
+        prev, self._vz_prev = self._vz_prev, (t_s, vz_mps)
+        if prev is None or not 0.0 < t_s - prev[0] < 0.1:
+            self._vz_rate = 0.0
+            return 0.0
+        dt = t_s - prev[0]
+        a = min(1.0, dt / VZ_RATE_TAU_S)
+        self._vz_rate += a * ((vz_mps - prev[1]) / dt - self._vz_rate)
+        return self._vz_rate
 
     def _emit(self, severity: int, text: str) -> None:
         self.events.append(Event(severity, text))

@@ -161,6 +161,36 @@ def test_maybe_landed_idles_the_motors_then_disarms() -> None:
     assert t - idle[0] == pytest.approx(p.land_detect_time_s - GROUND_CONTACT_S, abs=0.03)
 
 
+def test_ground_contact_while_the_estimate_still_sinks() -> None:
+    # After an inelastic touchdown the estimate's descent decays over ~0.3 s (the plant's IMU
+    # reads rest, GPS/baro pull v to 0): low thrust with the descent slowing is contact, and the
+    # motors idle before the estimate is still; low thrust with the descent speeding up (in the
+    # air, at u1 < 0.8 m g) is not.
+    fl = _logic()
+    t0 = _landing_on_ground(fl)
+    t, vz, u1 = t0, -0.5, 7.85
+    t_touch = t0 + 0.6  # descending at 0.5 m/s at hover thrust until then
+    idle_at = None
+    while t < t0 + 1.5:  # then the estimate's descent decays at 1.5 m/s^2, thrust drops
+        out = fl.update(t, VehicleState(velocity_mps=(0, 0, vz)), u1)
+        if not out.motors_on and idle_at is None:
+            idle_at, vz_idle = t, vz
+        if t >= t_touch:
+            u1 = 0.0 if not out.motors_on else 3.0
+            vz = min(0.0, vz + 1.5 * 0.01)
+        t += 0.01
+    assert idle_at is not None and vz_idle < -0.3  # long before "still" (0.15 m/s)
+    assert t_touch < idle_at < t_touch + 0.1
+    fl2 = _logic()
+    t0 = _landing_on_ground(fl2)
+    t, vz = t0, -0.5
+    while t < t0 + 1.0:  # sinking faster and faster at 2 m/s^2 with low thrust: flying
+        out = fl2.update(t, VehicleState(position_m=(0, 0, 2.0), velocity_mps=(0, 0, vz)), 6.0)
+        assert out.motors_on
+        vz -= 2.0 * 0.01
+        t += 0.01
+
+
 def test_maybe_landed_false_alarm_resumes_control() -> None:
     # Idling in the air (a false alarm): the vehicle sinks, is no longer still, and the motors
     # come back on with the controller reset; no disarm.
