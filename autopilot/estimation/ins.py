@@ -11,6 +11,9 @@
   taken against the estimate at the measurement time and the correction applied to the present
   and to the history since then.
 Internally MAVLink frames (NED/FRD); `state()` converts through `quadsil.frames`.
+What the controller sees is the output predictor's state (`output.py`), not the filter's.
+Over 400 lines: the IMU path, the three fusions and the health report share one filter's state
+(the math is in attitude.py, kf.py, output.py).
 """
 
 from __future__ import annotations
