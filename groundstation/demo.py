@@ -20,11 +20,7 @@ from groundstation import commands
 from groundstation.link import GsError, VehicleLink
 from groundstation.ready import wait_ready
 from groundstation.record import Recorder, TelemetrySubscriber
-from groundstation.sitl import (
-    Sitl,
-    SitlConfig,
-    run_sitl,  # noqa: F401 (gs cli's import, until the gs cli cut)
-)
+from groundstation.sitl import Sitl, SitlConfig
 from quadsil import supervise
 from quadsil.supervise import free_port
 
@@ -71,6 +67,7 @@ class DemoConfig:
     second: str = "circle"
     takeoff_alt_m: float = 8.0
     realtime: bool = False
+    speed_factor: str = "max"  # lockstep unpaced: the demo's flight is over in ~1 min
     scenario: str = "paper-ground"  # built in (above), or a simplant scenario name / TOML
     seed: int = 1
 
@@ -100,6 +97,7 @@ def _run_demo(cfg: DemoConfig, console: Console, timeout_s: float) -> dict:
         Path(scenario).write_text(PAPER_GROUND_SCENARIO)
     scfg = SitlConfig(
         lockstep=not cfg.realtime,
+        speed_factor=cfg.speed_factor,
         scenario=scenario,
         seed=cfg.seed,
         plant_port=free_port(),
