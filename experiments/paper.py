@@ -24,10 +24,19 @@ from autopilot.control.params import ControlParams, SMCAxes, load_params
 from experiments import figures
 from experiments.closed_loop import RunResult, run_scenario, save_npz
 from experiments.metrics import compute_metrics
-from experiments.tuning import BOUNDS, HELDOUT, TILT_LIMIT_DEG, TRAIN, fair_params, pid_axes
+from experiments.tuning import (
+    BOUNDS,
+    HELDOUT,
+    RATE_HZ,
+    TILT_LIMIT_DEG,
+    TRAIN,
+    fair_params,
+    pid_axes,
+)
 
 SCENARIO = "paper"
 HEAVY_MASS_KG = 1.0  # m g = 9.81 N > 9 N: cannot even hover
+HELDOUT_RATE_HZ = RATE_HZ  # the tuning's (500 Hz, control and RK4)
 CONTROLLERS = ("ft", "ft_tuned", "pid", "smc")
 TUNED_ON = {
     "ft": "the paper's table (not tuned here)",
@@ -220,12 +229,17 @@ def _metrics(r: RunResult) -> dict[str, Any]:
 
 def study_run(task: dict[str, Any]) -> tuple[dict[str, Any], RunResult | None]:
     """One run of the study on a dask worker: (its metrics, the run itself if `keep`)."""
+    rate = task.get("rate_hz", 1000.0)
     r = run_scenario(
         task["controller"],
         scenario=task["scenario"],
         params=task["params"],
         mass_kg=task.get("mass_kg"),
         name=task["name"],
+        rate_hz=rate,
+        physics_rate_hz=None if rate == 1000.0 else rate,
+        duration_s=task.get("duration_s"),
+        record_internals=task.get("keep", False) or rate == 1000.0,
     )
     return _metrics(r), (r if task.get("keep") else None)
 
@@ -240,15 +254,18 @@ def study_tasks(base: ControlParams, extras: bool) -> list[dict[str, Any]]:
     ]  # fmt: skip
     if not extras:
         return t
-    # the training scenarios' scores come from the tuning itself (results/tuning)
+    # the training scenarios' scores come from the tuning itself (results/tuning); the
+    # held-out ones fly at the tuning's rate (HELDOUT_RATE_HZ: CPU), the paper's at 1 kHz
     for label, scenarios in (("heldout", HELDOUT),):
         for sc in scenarios:
             for n in CONTROLLERS:
                 t.append({"group": label, "key": (sc, n), "controller": n, "scenario": sc,
-                          "params": fair, "name": f"{n}_{sc}"})  # fmt: skip
-    for n in CONTROLLERS:
+                          "params": fair, "name": f"{n}_{sc}",
+                          "rate_hz": HELDOUT_RATE_HZ})  # fmt: skip
+    for n in CONTROLLERS:  # 10 s are enough to fall 40 m
         t.append({"group": "heavy", "key": n, "controller": n, "scenario": SCENARIO,
-                  "params": fair, "mass_kg": HEAVY_MASS_KG, "name": f"{n}_heavy"})  # fmt: skip
+                  "params": fair, "mass_kg": HEAVY_MASS_KG, "name": f"{n}_heavy",
+                  "duration_s": 10.0})  # fmt: skip
     # a few ablations only (CPU): the rest are one `--params` run away (docs/controller.md)
     ablations: list[tuple[str, ControlParams]] = [("paper_limits_no_tilt_limit", base)]
     for label, sw in (
@@ -262,9 +279,14 @@ def study_tasks(base: ControlParams, extras: bool) -> list[dict[str, Any]]:
         t.append({"group": "ablation", "key": label, "controller": "ft", "scenario": SCENARIO,
                   "params": p, "name": f"ft_{label}"})  # fmt: skip
     for label, (ctrl, p) in former_baselines(base).items():
-        for sc in (SCENARIO, "strong_disturbance", "heavy"):
+        for sc, rate in (
+            (SCENARIO, 1000.0),
+            ("strong_disturbance", HELDOUT_RATE_HZ),
+            ("heavy", HELDOUT_RATE_HZ),
+        ):
             t.append({"group": "former", "key": (label, sc), "controller": ctrl,
-                      "scenario": sc, "params": p, "name": f"{label}_{sc}"})  # fmt: skip
+                      "scenario": sc, "params": p, "name": f"{label}_{sc}",
+                      "rate_hz": rate})  # fmt: skip
     return t
 
 
@@ -412,7 +434,10 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         text += scenario_table(tr["train"], CONTROLLERS)
     else:
         text += "No results/tuning/tuning.json: run `make tune` for the training scores.\n"
-    text += "\n## Held-out scenarios (none of them seen by the tuning)\n\n" + cell_doc
+    text += (
+        "\n## Held-out scenarios (none of them seen by the tuning)\n\n"
+        f"{HELDOUT_RATE_HZ:g} Hz (control and RK4, the tuning's rate), 20 s. " + cell_doc
+    )
     text += scenario_table(sets["heldout"], CONTROLLERS)
     text += "\n## Sweep (`make sweep`)\n\n"
     if "sweep" in extra:
@@ -427,7 +452,7 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         if isinstance(m, dict):
             rms = _fmt(m["rms_position_error_m"], 100.0, "{:.1f}")
             settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
-            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N) | {rms} | "
+            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N), 10 s | {rms} | "
             text += _tail(m, settle)
     for name, m in extra["ft_ablations"].items():
         rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
@@ -435,7 +460,7 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         text += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
     text += (
         "\n## The former baselines (RMS-optimal on the paper scenario alone, no bounds, no "
-        "tilt limit)\n\n" + cell_doc
+        f"tilt limit)\n\npaper at 1 kHz, the others at {HELDOUT_RATE_HZ:g} Hz. " + cell_doc
     )
     former = extra["former_baselines"]
     scen = list(next(iter(former.values())))
