@@ -37,6 +37,7 @@ from experiments.tuning import (
 SCENARIO = "paper"
 HEAVY_MASS_KG = 1.0  # m g = 9.81 N > 9 N: cannot even hover
 HELDOUT_RATE_HZ = RATE_HZ  # the tuning's (500 Hz, control and RK4)
+HELDOUT_DURATION_S = 12.0  # the tuning's run length: RMS over [5, 12] s, max over [10, 12] s
 CONTROLLERS = ("ft", "ft_tuned", "pid", "smc")
 TUNED_ON = {
     "ft": "the paper's table (not tuned here)",
@@ -255,38 +256,32 @@ def study_tasks(base: ControlParams, extras: bool) -> list[dict[str, Any]]:
     if not extras:
         return t
     # the training scenarios' scores come from the tuning itself (results/tuning); the
-    # held-out ones fly at the tuning's rate (HELDOUT_RATE_HZ: CPU), the paper's at 1 kHz
-    for label, scenarios in (("heldout", HELDOUT),):
-        for sc in scenarios:
-            for n in CONTROLLERS:
-                t.append({"group": label, "key": (sc, n), "controller": n, "scenario": sc,
-                          "params": fair, "name": f"{n}_{sc}",
-                          "rate_hz": HELDOUT_RATE_HZ})  # fmt: skip
-    for n in CONTROLLERS:  # 10 s are enough to fall 40 m
+    # held-out ones fly as the tuning did (HELDOUT_RATE_HZ, HELDOUT_DURATION_S: CPU)
+    for sc in HELDOUT:
+        for n in CONTROLLERS:
+            t.append({"group": "heldout", "key": (sc, n), "controller": n, "scenario": sc,
+                      "params": fair, "name": f"{n}_{sc}", "rate_hz": HELDOUT_RATE_HZ,
+                      "duration_s": HELDOUT_DURATION_S})  # fmt: skip
+    for n in CONTROLLERS:  # 8 s are enough to fall 25 m
         t.append({"group": "heavy", "key": n, "controller": n, "scenario": SCENARIO,
                   "params": fair, "mass_kg": HEAVY_MASS_KG, "name": f"{n}_heavy",
-                  "duration_s": 10.0})  # fmt: skip
-    # a few ablations only (CPU): the rest are one `--params` run away (docs/controller.md)
-    ablations: list[tuple[str, ControlParams]] = [("paper_limits_no_tilt_limit", base)]
-    for label, sw in (
-        ("observers_off", {"observers": False}),
-        ("all_off", {"network": False, "observers": False, "auxiliary": False,
-                     "finite_time": False}),
-    ):  # fmt: skip
-        ablations.append((label, ablation_params(fair, **sw)))
-    ablations.append(("tilt_limit_30deg", tilt_params(base, 30.0)))
+                  "duration_s": 8.0})  # fmt: skip
+    # two checks only (CPU): the ablations are one `--params` run away (docs/controller.md)
+    ablations: list[tuple[str, ControlParams]] = [
+        ("paper_limits_no_tilt_limit", base),
+        ("observers_off", ablation_params(fair, observers=False)),
+    ]
     for label, p in ablations:
         t.append({"group": "ablation", "key": label, "controller": "ft", "scenario": SCENARIO,
                   "params": p, "name": f"ft_{label}"})  # fmt: skip
     for label, (ctrl, p) in former_baselines(base).items():
-        for sc, rate in (
-            (SCENARIO, 1000.0),
-            ("strong_disturbance", HELDOUT_RATE_HZ),
-            ("heavy", HELDOUT_RATE_HZ),
+        for sc, rate, dur in (
+            (SCENARIO, 1000.0, None),
+            ("strong_disturbance", HELDOUT_RATE_HZ, HELDOUT_DURATION_S),
         ):
             t.append({"group": "former", "key": (label, sc), "controller": ctrl,
                       "scenario": sc, "params": p, "name": f"{label}_{sc}",
-                      "rate_hz": rate})  # fmt: skip
+                      "rate_hz": rate, "duration_s": dur})  # fmt: skip
     return t
 
 
@@ -436,7 +431,8 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         text += "No results/tuning/tuning.json: run `make tune` for the training scores.\n"
     text += (
         "\n## Held-out scenarios (none of them seen by the tuning)\n\n"
-        f"{HELDOUT_RATE_HZ:g} Hz (control and RK4, the tuning's rate), 20 s. " + cell_doc
+        f"{HELDOUT_RATE_HZ:g} Hz (control and RK4) and {HELDOUT_DURATION_S:g} s runs as in the "
+        f"tuning (RMS over [5, {HELDOUT_DURATION_S:g}] s). " + cell_doc
     )
     text += scenario_table(sets["heldout"], CONTROLLERS)
     text += "\n## Sweep (`make sweep`)\n\n"
@@ -452,7 +448,7 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         if isinstance(m, dict):
             rms = _fmt(m["rms_position_error_m"], 100.0, "{:.1f}")
             settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
-            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N), 10 s | {rms} | "
+            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N), 8 s | {rms} | "
             text += _tail(m, settle)
     for name, m in extra["ft_ablations"].items():
         rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
@@ -460,7 +456,8 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         text += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
     text += (
         "\n## The former baselines (RMS-optimal on the paper scenario alone, no bounds, no "
-        f"tilt limit)\n\npaper at 1 kHz, the others at {HELDOUT_RATE_HZ:g} Hz. " + cell_doc
+        f"tilt limit)\n\npaper at 1 kHz, 20 s; strong_disturbance at {HELDOUT_RATE_HZ:g} Hz, "
+        f"{HELDOUT_DURATION_S:g} s. " + cell_doc
     )
     former = extra["former_baselines"]
     scen = list(next(iter(former.values())))

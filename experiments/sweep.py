@@ -283,11 +283,47 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
     return path
 
 
+def _previous(out: Path, cfg: SweepConfig) -> tuple[list[dict], list, list, tuple[str, ...]]:
+    """(tasks, results, failures, controllers) of an earlier sweep in `out` with the same
+    scenarios (n, seed, rate, duration, ranges), to add controllers to it (--append)."""
+    from experiments.parallel import TaskFailure
+
+    old = json.loads((out / "summary.json").read_text())
+    meta = old["meta"]
+    same = (meta["n"], meta["seed"], meta["rate_hz"], meta["duration_s"], meta["ranges"]) == (
+        cfg.n, cfg.seed, cfg.rate_hz, cfg.duration_s, dataclasses.asdict(cfg.ranges)
+    )  # fmt: skip
+    if not same:
+        raise ConfigError(str(out / "summary.json"), "meta", "--append: another sweep's scenarios")
+    runs = json.loads((out / "runs.json").read_text())
+    tasks = [{"controller": r["controller"], "sample": r["sample"]} for r in runs]
+    failures = [
+        TaskFailure(-1, {"controller": c, "sample": {"index": f["scenario"]}}, f["reason"])
+        for c, v in old.items()
+        if c != "meta"
+        for f in v["failed"]
+    ]
+    ctrls = tuple(c for c in old if c != "meta")
+    return tasks, [r["metrics"] for r in runs], failures, ctrls
+
+
 def run_sweep(
-    cfg: SweepConfig, client: Any, out: Path | None = None, fn: Any = run_one
+    cfg: SweepConfig,
+    client: Any,
+    out: Path | None = None,
+    fn: Any = run_one,
+    append: bool = False,
 ) -> dict[str, Any]:
-    """The sweep on `client`; writes summary.json, runs.json and boxplots.png into `out`."""
+    """The sweep on `client`; writes summary.json, runs.json and boxplots.png into `out`.
+    `append`: add cfg.controllers to the sweep already in `out` (same scenarios)."""
     from experiments.parallel import run_tasks
+
+    prev: tuple[list[dict], list, list, tuple[str, ...]] = ([], [], [], ())
+    if append and out is not None and (out / "summary.json").exists():
+        prev = _previous(out, cfg)
+        cfg = dataclasses.replace(
+            cfg, controllers=tuple(c for c in cfg.controllers if c not in prev[3])
+        )
 
     samples = [draw(cfg, i) for i in range(cfg.n)]
     tasks = [
@@ -310,6 +346,10 @@ def run_sweep(
             print(f"  {count[0]}/{len(tasks)} runs", flush=True)
 
     results, failures = run_tasks(client, fn, tasks, progress)
+    if prev[3]:
+        tasks, results = prev[0] + tasks, prev[1] + results
+        failures = prev[2] + failures
+        cfg = dataclasses.replace(cfg, controllers=prev[3] + cfg.controllers)
     summary = summarise(cfg, tasks, results, failures)
     summary["meta"] = {
         "n": cfg.n,
@@ -344,6 +384,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="local cluster worker processes")
     ap.add_argument("--connect-timeout", type=float, default=10.0, help="s, with --scheduler")
     ap.add_argument("--out", default="results/sweep")
+    ap.add_argument("--controllers", default=None, help="comma list (default: the file's)")
+    ap.add_argument(
+        "--append", action="store_true", help="add the controllers to the sweep in --out"
+    )
     a = ap.parse_args(argv)
     from experiments.parallel import SchedulerUnreachable, open_client
 
@@ -355,16 +399,22 @@ def main(argv: list[str] | None = None) -> int:
             cfg = dataclasses.replace(cfg, n=a.n)
         if a.seed is not None:
             cfg = dataclasses.replace(cfg, seed=a.seed)
+        if a.controllers:
+            cfg = dataclasses.replace(cfg, controllers=tuple(a.controllers.split(",")))
+            try:
+                cfg.validate()
+            except ValueError as e:
+                raise ConfigError("--controllers", "controllers", str(e)) from None
     except ConfigError as e:
         print(f"sweep: {e}", file=sys.stderr)
         return 2
     try:
         with open_client(a.scheduler, a.workers, connect_timeout_s=a.connect_timeout) as client:
-            s = run_sweep(cfg, client, Path(a.out))
+            s = run_sweep(cfg, client, Path(a.out), append=a.append)
     except SchedulerUnreachable as e:
         print(f"sweep: {e}", file=sys.stderr)
         return 2
-    for c in cfg.controllers:
+    for c in (k for k in s if k != "meta"):
         r, t = s[c]["rms_position_error_m"], s[c]["max_tilt_deg"]
         f = lambda v, k=1.0: "n/a" if v is None else f"{v * k:.2f}"  # noqa: E731
         print(
