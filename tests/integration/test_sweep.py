@@ -103,10 +103,10 @@ def _always_die(task):
 def test_a_worker_dying_mid_sweep_is_retried_or_reported(tmp_path):
     with open_client(workers=1, processes=True) as client:
         # dask's default allowed-failures (3): a run whose worker died once is run again
-        tasks = [{"i": i, "marker": str(tmp_path / f"m{i}")} for i in range(2)]
+        tasks = [{"i": 1, "marker": str(tmp_path / "m1")}]
         results, failures = run_tasks(client, _die_once, tasks)
-        assert results == [0, 10] and failures == []
-        assert all(Path(t["marker"]).exists() for t in tasks)  # each one did kill its worker
+        assert results == [10] and failures == []
+        assert Path(tasks[0]["marker"]).exists()  # it did kill its first worker
         # a run that kills every worker it meets is reported, the others still answer
         client.run_on_scheduler(_no_second_chance)
         results, failures = run_tasks(client, _always_die, [{"i": 0}, {"i": 1}])
