@@ -248,7 +248,11 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
     metrics = (
-        ("rms_position_error_m", "RMS position error [5, 20] s [m]", True),
+        (
+            "rms_position_error_m",
+            f"RMS position error [5, {min(cfg.duration_s, 20.0):g}] s [m]",
+            True,
+        ),
         ("max_tilt_deg", "max tilt [deg]", False),
         ("thrust_saturated_fraction", "thrust saturated (fraction of periods)", False),
     )
