@@ -228,8 +228,32 @@ def _metrics(r: RunResult) -> dict[str, Any]:
     return compute_metrics(r, r.meta["thrust_max_n"], r.meta["moment_max"])
 
 
+def _cache_key(task: dict[str, Any]) -> str:
+    import hashlib
+
+    fields = {k: v for k, v in sorted(task.items()) if k not in ("group", "key", "cache")}
+    return hashlib.sha1(repr(fields).encode()).hexdigest()[:16]
+
+
 def study_run(task: dict[str, Any]) -> tuple[dict[str, Any], RunResult | None]:
-    """One run of the study on a dask worker: (its metrics, the run itself if `keep`)."""
+    """One run of the study on a dask worker: (its metrics, the run itself if `keep`).
+    With task["cache"] (a folder), a run flown before with the same inputs (controller,
+    scenario, gains, rate...) is read back instead of flown again."""
+    cache = Path(task["cache"]) / f"{_cache_key(task)}.pkl" if task.get("cache") else None
+    if cache is not None and cache.exists():
+        import pickle
+
+        return pickle.loads(cache.read_bytes())
+    out = _study_run(task)
+    if cache is not None:
+        import pickle
+
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_bytes(pickle.dumps(out))
+    return out
+
+
+def _study_run(task: dict[str, Any]) -> tuple[dict[str, Any], RunResult | None]:
     rate = task.get("rate_hz", 1000.0)
     r = run_scenario(
         task["controller"],
@@ -317,6 +341,8 @@ def run_study(
     scheduler: str | None = None,
     workers: int | None = None,
     processes: bool = True,
+    cache: bool = False,
+    controllers: tuple[str, ...] = ("ft", "ft_tuned", "pid", "smc"),
 ) -> dict:
     """Every run of the study on a dask cluster (a local one by default), then the table,
     the JSON and the figures in `out`."""
@@ -325,7 +351,10 @@ def run_study(
     out.mkdir(parents=True, exist_ok=True)
     base = load_params(params_path)
     t0 = time.perf_counter()
-    tasks = study_tasks(base, extras)
+    tasks = [t for t in study_tasks(base, extras) if t["controller"] in controllers]
+    if cache:
+        for t in tasks:
+            t["cache"] = str(out / "cache")
     with open_client(scheduler, workers, processes) as client:
         results, failures = run_tasks(client, study_run, tasks)
     if failures:
@@ -479,8 +508,28 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--scheduler", default=None, help="dask scheduler (default: a local cluster)")
     ap.add_argument("--workers", type=int, default=None, help="local cluster worker processes")
+    ap.add_argument(
+        "--cache", action="store_true", help="reuse runs flown before with the same inputs"
+    )
+    ap.add_argument(
+        "--prefetch", default=None, help="only fly these controllers' runs into the cache, e.g. ft"
+    )
     a = ap.parse_args(argv)
     from experiments.parallel import SchedulerUnreachable
+
+    if a.prefetch:
+        from experiments.parallel import open_client, run_tasks
+
+        base = load_params(a.params)
+        wanted = a.prefetch.split(",")
+        tasks = [t for t in study_tasks(base, not a.no_extras)
+                 if t["controller"] in wanted or t["group"] == "former"]  # fmt: skip
+        for t in tasks:
+            t["cache"] = str(Path(a.out) / "cache")
+        with open_client(a.scheduler, a.workers) as client:
+            _, failures = run_tasks(client, study_run, tasks)
+        print(f"prefetched {len(tasks) - len(failures)} of {len(tasks)} runs")
+        return 0
 
     try:
         run_study(
@@ -491,6 +540,7 @@ def main(argv: list[str] | None = None) -> int:
             sweep_summary=Path(a.sweep),
             scheduler=a.scheduler,
             workers=a.workers,
+            cache=a.cache,
         )
     except SchedulerUnreachable as e:
         print(f"paper: {e}", file=sys.stderr)
