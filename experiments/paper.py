@@ -231,7 +231,11 @@ def _metrics(r: RunResult) -> dict[str, Any]:
 def _cache_key(task: dict[str, Any]) -> str:
     import hashlib
 
-    fields = {k: v for k, v in sorted(task.items()) if k not in ("group", "key", "cache")}
+    # only what the run depends on: the controller's own gains table, not the others'
+    p: ControlParams = task["params"]
+    gains = getattr(p, task["controller"])
+    fields = {k: v for k, v in sorted(task.items()) if k not in ("group", "key", "cache", "params")}
+    fields["params"] = (p.vehicle, p.limits, gains)
     return hashlib.sha1(repr(fields).encode()).hexdigest()[:16]
 
 
