@@ -117,6 +117,26 @@ class FiniteTimeGains:
     ablation: Ablation = field(default_factory=Ablation)
 
 
+def _ft_tuned() -> FiniteTimeGains:
+    # tuned by experiments/tuning.py (budget 5) on paper, train_gust_circle, train_heavier_hover
+    return FiniteTimeGains(
+        c1=(5.4285, 5.4285, 5.4285),
+        c2=(5.4285, 5.4285, 5.4285),
+        k1=(2.13146, 3.19719, 1.38545),
+        k2=(4.26292, 3.19719, 4.26292),
+        p1=(5.4285, 5.4285, 5.4285),
+        p2=(5.4285, 5.4285, 5.4285),
+        m1=(22.4997, 22.4997, 22.4997),
+        m2=(33.7496, 33.7496, 33.7496),
+        L1=(5.28254, 5.28254, 5.28254),
+        L2=(24.6165, 24.6165, 24.6165),
+        fa1=(1.24231, 1.24231, 1.24231),
+        fa2=(1.24231, 1.24231, 1.24231),
+        fb1=(1.24231, 1.24231, 1.24231),
+        fb2=(1.24231, 1.24231, 1.24231),
+    )
+
+
 @dataclass(frozen=True)
 class PIDAxes:
     kp: V3 = field(default=(1.0, 1.0, 1.0), metadata=_nonneg())
@@ -162,13 +182,23 @@ class SMCAxes:
 
 
 def _smc_pos() -> SMCAxes:
-    # tuned (experiments/tune_baselines.py)
-    return SMCAxes(lam=(6.0,) * 3, k_lin=(8.0,) * 3, k_sw=(1.5,) * 3, phi=(0.05,) * 3)
+    # tuned by experiments/tuning.py (budget 5) on paper, train_gust_circle, train_heavier_hover
+    return SMCAxes(
+        lam=(2.31429, 2.31429, 2.31429),
+        k_lin=(1.05942, 1.05942, 1.05942),
+        k_sw=(2.23896, 2.23896, 2.23896),
+        phi=(0.0704336, 0.0704336, 0.0704336),
+    )
 
 
 def _smc_att() -> SMCAxes:
-    # tuned
-    return SMCAxes(lam=(30.0,) * 3, k_lin=(20.0,) * 3, k_sw=(5.0,) * 3, phi=(0.2,) * 3)
+    # tuned by experiments/tuning.py (budget 5) on paper, train_gust_circle, train_heavier_hover
+    return SMCAxes(
+        lam=(26.0381, 26.0381, 26.0381),
+        k_lin=(10.532, 10.532, 10.532),
+        k_sw=(5, 5, 5),
+        phi=(0.2, 0.2, 0.2),
+    )
 
 
 @dataclass(frozen=True)
@@ -190,7 +220,7 @@ class ControlParams:
     ft: FiniteTimeGains = field(default_factory=FiniteTimeGains)
     # The same law with gains tuned by experiments/tuning.py (controller "ft_tuned"); the
     # dataclass default is the paper's table, gains.toml holds the tuned values.
-    ft_tuned: FiniteTimeGains = field(default_factory=FiniteTimeGains)
+    ft_tuned: FiniteTimeGains = field(default_factory=_ft_tuned)
     pid: PIDGains = field(default_factory=PIDGains)
     smc: SMCGains = field(default_factory=SMCGains)
 
