@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from groundstation import benchfloor as bf
+from groundstation.bench import floor as bf
 from tests.conftest import free_udp_port
 
 

@@ -18,8 +18,8 @@ What the probe sees, the machine did; what the autopilot sees beyond it is ours.
 `cyclictest` (Debian's rt-tests) is installed, it runs too, as the kernel timer's own floor
 (wake-up latency of one thread, no network), reported beside the probe.
 
-    python -m groundstation.benchfloor recv PORT RATE_HZ SECONDS OUT.json
-    python -m groundstation.benchfloor send PORT RATE_HZ SECONDS
+    python -m groundstation.bench.floor recv PORT RATE_HZ SECONDS OUT.json
+    python -m groundstation.bench.floor send PORT RATE_HZ SECONDS
 
 This module imports neither the plant nor the autopilot; the verdict rules are pure functions
 (:func:`verdicts`), unit-tested.
