@@ -245,7 +245,7 @@ class LoopTiming:
         self._window_pending = False
         # Iterations more than half a period late, with their start on the loop's clock (the
         # monotonic clock in real time: the same clock in every process), so a benchmark can
-        # tell a stall of ours from one the whole machine had (groundstation.benchfloor).
+        # tell a stall of ours from one the whole machine had (groundstation.bench.floor).
         self.late_events: list[tuple[float, float]] = []
         self._event_after_us = 0.5 * self.period_us
 
