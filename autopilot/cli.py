@@ -257,6 +257,7 @@ def _report_timing(ap, path: Path | None) -> None:
     if ap.timing is None:
         return
     rep = ap.timing.report()
+    rep["gc"] = ap.gc.report()  # the collector's scheduled passes (quadsil.gcpolicy)
     rep["lockstep"] = ap.lockstep
     rep["counters"] = ap.counters.as_dict()
     line = {k: v for k, v in rep.items() if k != "late_events"}  # the file has them

@@ -46,6 +46,7 @@ from autopilot.params import AutopilotParams
 from autopilot.publisher import Publisher, Truth
 from autopilot.types import ControlOutput, Inputs, Reference, VehicleState
 from quadsil import frames, hilcodec
+from quadsil.gcpolicy import LoopGc
 
 # What we really support (AUTOPILOT_VERSION.capabilities).
 CAPABILITIES = (
@@ -113,6 +114,7 @@ class Autopilot:
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
     _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
+    gc: LoopGc = field(default_factory=LoopGc)  # the collector out of the control window
     _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
     _stop: bool = False
     _next_housekeeping: float = 0.0
@@ -199,6 +201,14 @@ class Autopilot:
         # timeout) instead of sleeping until its next step arrives or the window closes.
         spin_s = self.spin_s if self.lockstep else 0.0
         spin_until = 0.0
+        self.gc.start()  # everything is built: freeze it, collect only after sends from now on
+        try:
+            self._loop(fds, by_fd, endpoint, end, spin_s, spin_until)
+        finally:
+            self.gc.stop()
+
+    def _loop(self, fds: list[int], by_fd: dict, endpoint: dict, end: float | None,
+              spin_s: float, spin_until: float) -> None:  # fmt: skip
         while not self._stop:
             now = time.monotonic()
             if end is not None and now >= end:
@@ -326,6 +336,7 @@ class Autopilot:
             self._after_tick(t, state, out, est_us, t_rx)
         if self.timing is not None:
             self.timing.add("sensor_to_actuator_us", s2a_us)
+        self.gc.after_send()  # the collector's turn, on schedule (quadsil.gcpolicy)
 
     def _on_time_jump(self, usec: int) -> None:
         self.counters.time_jumps += 1
