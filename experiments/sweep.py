@@ -294,9 +294,10 @@ def _previous(out: Path, cfg: SweepConfig) -> tuple[list[dict], list, list, tupl
 
     old = json.loads((out / "summary.json").read_text())
     meta = old["meta"]
-    same = (meta["n"], meta["seed"], meta["rate_hz"], meta["duration_s"], meta["ranges"]) == (
-        cfg.n, cfg.seed, cfg.rate_hz, cfg.duration_s, dataclasses.asdict(cfg.ranges)
-    )  # fmt: skip
+    now = (cfg.n, cfg.seed, cfg.rate_hz, cfg.duration_s, dataclasses.asdict(cfg.ranges))
+    same = [meta["n"], meta["seed"], meta["rate_hz"], meta["duration_s"], meta["ranges"]] == (
+        json.loads(json.dumps(now))  # as stored: tuples are lists in JSON
+    )
     if not same:
         raise ConfigError(str(out / "summary.json"), "meta", "--append: another sweep's scenarios")
     runs = json.loads((out / "runs.json").read_text())
