@@ -15,7 +15,10 @@ from quadsil.frames import flu_to_frd
 PLANT_PORT = 4560  # simplant listens (udpin); autopilot sends first (udpout)
 GCS_PORT = 14550  # ground stations listen; autopilot sends to it (udpout)
 API_PORT = 14540  # MAVSDK-style API clients listen; autopilot sends to it (udpout)
-ZENOH_ENDPOINT = "tcp/127.0.0.1:7447"  # autopilot's zenoh peer listens here
+GCS_BIND_PORT = 18570  # the autopilot's own GCS port, answering any client (+ instance)
+API_BIND_PORT = 14580  # the autopilot's own API port (+ instance)
+ZENOH_PORT = 7447  # the autopilot's zenoh peer listens on this TCP port (+ instance)
+ZENOH_ENDPOINT = f"tcp/127.0.0.1:{ZENOH_PORT}"  # autopilot's zenoh peer listens here
 # Lockstep polling window (`simplant/autopilot --spin-us`): [0, SPIN_MAX_US] microseconds.
 SPIN_MAX_US = 100_000.0
 
