@@ -96,9 +96,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     # Bind where the traffic goes: a loopback socket cannot send to another host (every send
     # would fail, counted, and the ground station would never hear a HEARTBEAT).
     if args.gcs_bind is None:
-        args.gcs_bind = f"{_bind_host(args.gcs)}:{18570 + i}"
+        args.gcs_bind = f"{_bind_host(args.gcs)}:{wire.GCS_BIND_PORT + i}"
     if args.api_bind is None:
-        args.api_bind = f"{_bind_host(args.api)}:{14580 + i}"
+        args.api_bind = f"{_bind_host(args.api)}:{wire.API_BIND_PORT + i}"
     if args.sysid is None:
         args.sysid = i + 1
     if args.zenoh_listen is None and args.zenoh_config is None and i:

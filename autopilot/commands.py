@@ -36,7 +36,7 @@ from autopilot.mavlink.gcs import (
     GcsEndpoint,
 )
 from autopilot.params import AutopilotParams
-from quadsil import frames, px4modes
+from quadsil import frames, mav, px4modes
 
 # MAV_CMD_USER_1 (31010) is quadsil's "fly a library trajectory" (docs/wire-contract.md).
 MAV_CMD_USER_1 = mavlink2.MAV_CMD_USER_1
@@ -113,7 +113,9 @@ def cmd_takeoff(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tupl
     if z > floor + 500.0:
         return MAV_RESULT_DENIED, f"Takeoff denied: altitude {alt_amsl:.1f} m AMSL absurd"
     if z < floor:
-        v.flight.events.append(Event(6, f"Using minimum takeoff altitude: {floor:.2f} m"))
+        v.flight.events.append(
+            Event(mav.SEV_INFO, f"Using minimum takeoff altitude: {floor:.2f} m")
+        )
         z = floor
     return _result(v.flight.takeoff(z))
 
@@ -292,5 +294,5 @@ class CommandService:
         if result != MAV_RESULT_ACCEPTED:
             self.counters.rejected_commands += 1
             if why:
-                ep.statustext(4, why)
+                ep.statustext(mav.SEV_WARNING, why)
                 print(f"autopilot: {why}", flush=True)  # PX4's console says it too

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from autopilot.params import FailsafeParams, GeofenceParams
+from quadsil import mav
 from quadsil.frames import Vec3
 
 # What a monitor asks for.
@@ -28,7 +29,7 @@ GOTO = "goto"  # fly to `target_m` (the geofence's way back inside)
 WARN = "warn"  # tell only
 
 # MAV_SEVERITY
-CRITICAL, WARNING, NOTICE = 2, 4, 5
+CRITICAL, WARNING, NOTICE = mav.SEV_CRITICAL, mav.SEV_WARNING, mav.SEV_NOTICE
 
 # COM_OBL_RC_ACT (PX4's enum; without RC, 0 "position mode" is a position hold too)
 OBL_POSITION, OBL_RETURN, OBL_LAND, OBL_HOLD = 0, 3, 4, 5

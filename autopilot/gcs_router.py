@@ -24,6 +24,7 @@ from autopilot.flight import offboard
 from autopilot.flight.offboard import OffboardSetpoint
 from autopilot.mavlink.gcs import GcsEndpoint
 from autopilot.types import VehicleState
+from quadsil import mav
 
 MessageHandler = Callable[[GcsEndpoint, Any, float], None]
 
@@ -144,4 +145,4 @@ class SetpointIntake:
         key = why.split(":")[0]  # the kind of refusal, without the values
         if now_wall_s - self._warned.get(key, -math.inf) > SETPOINT_WARNING_EVERY_S:
             self._warned[key] = now_wall_s
-            ep.statustext(4, f"Offboard setpoint refused: {why}")
+            ep.statustext(mav.SEV_WARNING, f"Offboard setpoint refused: {why}")

@@ -45,7 +45,7 @@ from autopilot.mission_glue import MissionGlue
 from autopilot.params import AutopilotParams
 from autopilot.publisher import Publisher, Truth
 from autopilot.types import ControlOutput, Inputs, Reference, VehicleState
-from quadsil import frames, hilcodec
+from quadsil import frames, hilcodec, mav, wire
 
 # What we really support (AUTOPILOT_VERSION.capabilities).
 CAPABILITIES = (
@@ -56,12 +56,12 @@ CAPABILITIES = (
     | 16  # PARAM_ENCODE_BYTEWISE (ints carried bytewise in PARAM_VALUE, as PX4)
     | 8192  # MAVLINK2
 )
-HIL_SENSOR_RESET = 1 << 31
+HIL_SENSOR_RESET = wire.HIL_SENSOR_RESET
 # Plant messages the loop itself needs decoded (HEARTBEAT, HIL_SENSOR, HIL_GPS for the GPS
 # streams); each estimator adds its `consumes`; the link skips the rest undecoded.
-PLANT_MESSAGES = frozenset({0, 107, 113})
+PLANT_MESSAGES = frozenset({mav.MSG_HEARTBEAT, mav.MSG_HIL_SENSOR, mav.MSG_HIL_GPS})
 HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
-MAV_TYPE_GCS = 6
+MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
 
@@ -233,7 +233,9 @@ class Autopilot:
             # the full scale first: the plant checks it before its first step
             plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
             self._full_scale_sent = full_scale
-            self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
+            self.plant.mav.heartbeat_send(
+                mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_STANDBY
+            )
             self._next_plant_hb = now_wall + 0.5
         elif full_scale != self._full_scale_sent:
             plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
@@ -336,7 +338,9 @@ class Autopilot:
         self._next_tick_s = usec * 1e-6
         if was_flying:
             self.flight.disarm(force=True)
-            self.flight.events.append(Event(2, "Failsafe: plant time jumped, disarmed"))
+            self.flight.events.append(
+                Event(mav.SEV_CRITICAL, "Failsafe: plant time jumped, disarmed")
+            )
 
     def _control_tick(self, t: float) -> tuple[VehicleState, Any]:
         """The control path, before the inputs are sent: estimate, flight logic, controller."""
@@ -414,7 +418,7 @@ class Autopilot:
             name, absolute=True, **self.params.flight.autostart_params
         )
         if not ok:
-            self.flight.events.append(Event(3, f"Autostart failed: {why}"))
+            self.flight.events.append(Event(mav.SEV_ERROR, f"Autostart failed: {why}"))
 
     def _truth_state(self) -> VehicleState | None:
         return self.truth.state(self.plant, self.estimator.origin)

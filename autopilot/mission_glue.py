@@ -24,6 +24,7 @@ from autopilot.flight.mission import MissionTrajectory, mission_trajectory
 from autopilot.mavlink.mission_server import Endpoint, MissionServer
 from autopilot.params import AutopilotParams
 from autopilot.types import Reference
+from quadsil import mav
 from quadsil.frames import Vec3
 
 MISSION_MODES = ("AUTO.MISSION", "AUTO.LOITER", "AUTO.LAND")  # the mission's own, and its end
@@ -149,7 +150,9 @@ class MissionGlue:
     def _report(self, passed: list[Passed]) -> None:
         for p in passed:
             if p.closest_m is not None:
-                self.events.append(Event(4, f"Mission item {p.seq} passed {p.closest_m:.2f} m off"))
+                self.events.append(
+                    Event(mav.SEV_WARNING, f"Mission item {p.seq} passed {p.closest_m:.2f} m off")
+                )
             self.server.item_reached(p.seq, self.endpoints)
 
     def _stop(self) -> None:

@@ -36,9 +36,10 @@ from autopilot.estimation.params import EstimatorParams
 from autopilot.types import VehicleState
 from quadsil.atmosphere import alt_m_from_pressure_hpa
 from quadsil.frames import GeoOrigin
+from quadsil.mav import G0_MPS2
 from quadsil.wire import HIL_SENSOR_ACCEL, HIL_SENSOR_BARO, HIL_SENSOR_GYRO, HIL_SENSOR_MAG
 
-G_MPS2 = 9.80665
+G_MPS2 = G0_MPS2
 H_POS = (1.0, 0.0, 0.0, 0.0)
 H_VEL = (0.0, 1.0, 0.0, 0.0)
 H_BARO = (1.0, 0.0, 0.0, 1.0)  # baro down-position = p_down + offset

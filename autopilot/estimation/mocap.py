@@ -25,9 +25,10 @@ from autopilot.estimation.measurements import (
 from autopilot.estimation.params import EstimatorParams
 from autopilot.types import VehicleState
 from quadsil.frames import GeoOrigin, quat_to_rotmat
+from quadsil.mav import G0_MPS2
 from quadsil.wire import HIL_SENSOR_ACCEL, HIL_SENSOR_GYRO
 
-G_MPS2 = 9.80665
+G_MPS2 = G0_MPS2
 H_POS = (1.0, 0.0, 0.0, 0.0)
 IMU_BITS = HIL_SENSOR_ACCEL | HIL_SENSOR_GYRO
 

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from autopilot.estimation.measurements import GpsMeasurement, ImuMeasurement
 from quadsil.atmosphere import pressure_hpa_from_alt_m, temperature_c_from_alt_m
 from quadsil.frames import GeoOrigin
+from quadsil.mav import G0_MPS2
 from quadsil.wire import HIL_SENSOR_ACCEL, HIL_SENSOR_BARO, HIL_SENSOR_GYRO, HIL_SENSOR_MAG
 
-G = 9.80665
+G = G0_MPS2
 V3 = tuple[float, float, float]
 # kinematics at t: (position NED m, velocity NED m/s, acceleration NED m/s^2, yaw rad)
 Kinematics = Callable[[float], tuple[V3, V3, V3, float]]

@@ -23,13 +23,14 @@ from autopilot.flight.preflight import arming_refusal
 from autopilot.params import FlightParams
 from autopilot.trajectory.blend import BlendedStart
 from autopilot.types import Reference, VehicleState
+from quadsil import mav
 
 # MAV_LANDED_STATE
-LANDED_UNDEFINED = 0
-LANDED_ON_GROUND = 1
-LANDED_IN_AIR = 2
-LANDED_TAKEOFF = 3
-LANDED_LANDING = 4
+LANDED_UNDEFINED = mav.LANDED_UNDEFINED
+LANDED_ON_GROUND = mav.LANDED_ON_GROUND
+LANDED_IN_AIR = mav.LANDED_IN_AIR
+LANDED_TAKEOFF = mav.LANDED_TAKEOFF
+LANDED_LANDING = mav.LANDED_LANDING
 
 
 class TrajectoryLike(Protocol):

@@ -15,8 +15,9 @@ from autopilot.estimation.measurements import (
     StateQuaternionMeasurement,
 )
 from quadsil import wire
+from quadsil.mav import G0_MPS2
 
-G0 = 9.80665  # mG -> m/s^2 uses standard gravity
+G0 = G0_MPS2  # mG -> m/s^2 uses standard gravity
 UINT16_MAX = 65535
 
 
