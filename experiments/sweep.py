@@ -248,7 +248,11 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
     metrics = (
-        ("rms_position_error_m", "RMS position error [5, 20] s [m]", True),
+        (
+            "rms_position_error_m",
+            f"RMS position error [5, {min(cfg.duration_s, 20.0):g}] s [m]",
+            True,
+        ),
         ("max_tilt_deg", "max tilt [deg]", False),
         ("thrust_saturated_fraction", "thrust saturated (fraction of periods)", False),
     )
@@ -267,7 +271,7 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
         if log:
             ax.set_yscale("log")
             ax.axhline(1.0, color="r", ls=":", lw=1, label="diverged above 1 m (any t > 5 s)")
-            ax.legend(fontsize=8)
+            ax.legend(fontsize=8, loc="upper right")
         if key == "max_tilt_deg":
             ax.axhline(45.0, color="r", ls=":", lw=1)
         ax.grid(alpha=0.3)
@@ -283,11 +287,47 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
     return path
 
 
+def _previous(out: Path, cfg: SweepConfig) -> tuple[list[dict], list, list, tuple[str, ...]]:
+    """(tasks, results, failures, controllers) of an earlier sweep in `out` with the same
+    scenarios (n, seed, rate, duration, ranges), to add controllers to it (--append)."""
+    from experiments.parallel import TaskFailure
+
+    old = json.loads((out / "summary.json").read_text())
+    meta = old["meta"]
+    same = (meta["n"], meta["seed"], meta["rate_hz"], meta["duration_s"], meta["ranges"]) == (
+        cfg.n, cfg.seed, cfg.rate_hz, cfg.duration_s, dataclasses.asdict(cfg.ranges)
+    )  # fmt: skip
+    if not same:
+        raise ConfigError(str(out / "summary.json"), "meta", "--append: another sweep's scenarios")
+    runs = json.loads((out / "runs.json").read_text())
+    tasks = [{"controller": r["controller"], "sample": r["sample"]} for r in runs]
+    failures = [
+        TaskFailure(-1, {"controller": c, "sample": {"index": f["scenario"]}}, f["reason"])
+        for c, v in old.items()
+        if c != "meta"
+        for f in v["failed"]
+    ]
+    ctrls = tuple(c for c in old if c != "meta")
+    return tasks, [r["metrics"] for r in runs], failures, ctrls
+
+
 def run_sweep(
-    cfg: SweepConfig, client: Any, out: Path | None = None, fn: Any = run_one
+    cfg: SweepConfig,
+    client: Any,
+    out: Path | None = None,
+    fn: Any = run_one,
+    append: bool = False,
 ) -> dict[str, Any]:
-    """The sweep on `client`; writes summary.json, runs.json and boxplots.png into `out`."""
+    """The sweep on `client`; writes summary.json, runs.json and boxplots.png into `out`.
+    `append`: add cfg.controllers to the sweep already in `out` (same scenarios)."""
     from experiments.parallel import run_tasks
+
+    prev: tuple[list[dict], list, list, tuple[str, ...]] = ([], [], [], ())
+    if append and out is not None and (out / "summary.json").exists():
+        prev = _previous(out, cfg)
+        cfg = dataclasses.replace(
+            cfg, controllers=tuple(c for c in cfg.controllers if c not in prev[3])
+        )
 
     samples = [draw(cfg, i) for i in range(cfg.n)]
     tasks = [
@@ -310,6 +350,10 @@ def run_sweep(
             print(f"  {count[0]}/{len(tasks)} runs", flush=True)
 
     results, failures = run_tasks(client, fn, tasks, progress)
+    if prev[3]:
+        tasks, results = prev[0] + tasks, prev[1] + results
+        failures = prev[2] + failures
+        cfg = dataclasses.replace(cfg, controllers=prev[3] + cfg.controllers)
     summary = summarise(cfg, tasks, results, failures)
     summary["meta"] = {
         "n": cfg.n,
@@ -344,6 +388,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="local cluster worker processes")
     ap.add_argument("--connect-timeout", type=float, default=10.0, help="s, with --scheduler")
     ap.add_argument("--out", default="results/sweep")
+    ap.add_argument("--controllers", default=None, help="comma list (default: the file's)")
+    ap.add_argument(
+        "--append", action="store_true", help="add the controllers to the sweep in --out"
+    )
     a = ap.parse_args(argv)
     from experiments.parallel import SchedulerUnreachable, open_client
 
@@ -355,16 +403,22 @@ def main(argv: list[str] | None = None) -> int:
             cfg = dataclasses.replace(cfg, n=a.n)
         if a.seed is not None:
             cfg = dataclasses.replace(cfg, seed=a.seed)
+        if a.controllers:
+            cfg = dataclasses.replace(cfg, controllers=tuple(a.controllers.split(",")))
+            try:
+                cfg.validate()
+            except ValueError as e:
+                raise ConfigError("--controllers", "controllers", str(e)) from None
     except ConfigError as e:
         print(f"sweep: {e}", file=sys.stderr)
         return 2
     try:
         with open_client(a.scheduler, a.workers, connect_timeout_s=a.connect_timeout) as client:
-            s = run_sweep(cfg, client, Path(a.out))
+            s = run_sweep(cfg, client, Path(a.out), append=a.append)
     except SchedulerUnreachable as e:
         print(f"sweep: {e}", file=sys.stderr)
         return 2
-    for c in cfg.controllers:
+    for c in (k for k in s if k != "meta"):
         r, t = s[c]["rms_position_error_m"], s[c]["max_tilt_deg"]
         f = lambda v, k=1.0: "n/a" if v is None else f"{v * k:.2f}"  # noqa: E731
         print(
