@@ -13,14 +13,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from quadsil.mav import MSG_HIL_STATE_QUATERNION
-
 from autopilot import telemetry_schema as schema
 from autopilot.estimation.base import EstimatorHealth
 from autopilot.flight.logic import FlightOutput
 from autopilot.interfaces import Estimator, PlantLink, TelemetrySink, Timing
 from autopilot.mavlink import plant_codec
 from autopilot.types import ControlOutput, VehicleState
+from quadsil.mav import MSG_HIL_STATE_QUATERNION
 
 
 @dataclass
