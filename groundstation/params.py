@@ -18,6 +18,7 @@ File format: QGroundControl's parameter file (`sysid compid NAME VALUE TYPE`, ta
 from __future__ import annotations
 
 import math
+import os
 import struct
 import time
 from pathlib import Path
@@ -142,9 +143,51 @@ def metadata(link: VehicleLink) -> dict[str, dict]:
     )
     if not param_uri:
         raise GsError("the vehicle's component metadata has no parameter metadata")
-    doc = _fetch_json(link, param_uri)
+    crc = next((t.get("fileCrc") for t in types if t.get("uri") == param_uri), None)
+    cached = _cache_path(param_uri, crc)
+    doc = _read_cache(cached)
+    if doc is None:
+        doc = _fetch_json(link, param_uri)
+        _write_cache(cached, doc)
     entries = doc.get("parameters", []) if isinstance(doc, dict) else []
     return {e["name"]: e for e in entries if isinstance(e, dict) and "name" in e}
+
+
+# The parameter metadata is cached by its URI and CRC (as QGroundControl does): a PX4 serves
+# ~60 kB of it, fetched once, not at every `gs param set`.
+CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "quadsil-gs"
+
+
+def _cache_path(uri: str, crc: object) -> Path | None:
+    if not isinstance(crc, int) or crc == 0:
+        return None  # no CRC to tell a changed file: fetch every time
+    name = "".join(c if c.isalnum() else "_" for c in uri)[-80:]
+    return CACHE_DIR / f"{name}-{crc:08x}.json"
+
+
+def _read_cache(path: Path | None):
+    if path is None:
+        return None
+    try:
+        import json
+
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _write_cache(path: Path | None, doc) -> None:
+    if path is None:
+        return
+    try:
+        import json
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(doc))
+        tmp.replace(path)
+    except OSError:
+        pass  # a read-only home: no cache, still correct
 
 
 def metadata_or_none(link: VehicleLink) -> dict[str, dict] | None:

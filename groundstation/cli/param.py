@@ -30,15 +30,22 @@ def param_list(
         typer.Argument(help="only names containing this, or matching this glob ('MPC*')"),
     ] = None,
 ) -> None:
-    """List all parameters (PATTERN: a substring or a glob, case-insensitive)."""
+    """List all parameters (PATTERN: a substring or a glob, case-insensitive), with unit,
+    range and meaning when the vehicle serves its parameter metadata (MAVLink FTP)."""
     from groundstation import params
 
     def run(lk: VehicleLink) -> None:
+        meta = params.metadata_or_none(lk)  # meaning, unit, range: from the vehicle
         ps = params.list_all(lk)
-        t = Table("name", "value")
+        t = (
+            Table("name", "value", "unit", "range", "description")
+            if meta
+            else Table("name", "value")
+        )
         for k, v in ps.items():
             if pattern is None or name_matches(k, pattern):
-                t.add_row(k, f"{v:g}")
+                extra = params.describe(meta.get(k)) if meta else ()
+                t.add_row(k, f"{v:g}", *extra)
         out.print(t)
 
     with_link(ctx, run)
@@ -61,10 +68,15 @@ def param_set(
     name: Annotated[str, typer.Argument(help="parameter name (<= 16 characters)")],
     value: Annotated[float, typer.Argument(help="new value (float)")],
 ) -> None:
-    """Set a parameter; fails (exit 1) when the vehicle keeps another value."""
+    """Set a parameter; exit 2 before sending when outside the vehicle's range (its
+    metadata), exit 1 when the vehicle keeps another value."""
     from groundstation import params
 
-    with_link(ctx, lambda lk: print(f"{name} = {params.set_(lk, name, value):g}"))
+    def run(lk: VehicleLink) -> None:
+        # a value outside the vehicle's own range (its metadata) is refused before sending
+        print(f"{name} = {params.set_(lk, name, value, params.metadata_or_none(lk)):g}")
+
+    with_link(ctx, run)
 
 
 @param_app.command("save")

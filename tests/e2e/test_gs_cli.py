@@ -190,6 +190,16 @@ def test_param_set_and_get(stack) -> None:
     assert r.returncode == 0 and "MIS_TAKEOFF_ALT = 4.5" in r.stdout, r.stdout + r.stderr
     r = gs("param", "set", "MIS_TAKEOFF_ALT", "nan", link=stack.link)
     assert r.returncode == 1 and "rejected" in r.stderr, r.stdout + r.stderr
+    # meaning, unit and range from the vehicle's component metadata (MAVLink FTP), and a
+    # value outside that range refused before it is sent (issue 20)
+    r = gs("param", "list", "MIS_TAKEOFF", link=stack.link)
+    assert r.returncode == 0, r.stdout + r.stderr
+    row = next(line for line in r.stdout.splitlines() if "MIS_TAKEOFF_ALT" in line)
+    assert "takeoff altitude" in row and " m " in row and "[0.3, 100]" in row, r.stdout
+    r = gs("param", "set", "MIS_TAKEOFF_ALT", "1000", link=stack.link)
+    assert r.returncode == 2 and "above the maximum 100 m; not sent" in r.stderr, r.stderr
+    r = gs("param", "get", "MIS_TAKEOFF_ALT", link=stack.link)
+    assert "MIS_TAKEOFF_ALT = 4.5" in r.stdout, r.stdout + r.stderr
 
 
 def test_trajectory_while_recording_then_plot(stack, tmp_path) -> None:

@@ -46,6 +46,11 @@ class FakeLink:
         return None
 
 
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setattr(params, "CACHE_DIR", tmp_path / "cache")
+
+
 def _tree() -> Tree:
     t = Tree()
     ComponentMetadata().serve(t)
@@ -96,3 +101,12 @@ def test_list_columns() -> None:
     assert params.describe(None) == ("", "", "")
     lk = FakeLink(Tree())
     assert params.metadata_or_none(lk) is None
+
+
+def test_parameter_metadata_cached_by_crc() -> None:
+    lk = FakeLink(_tree())
+    first = params.metadata(lk)
+    n = lk.server.requests
+    assert params.metadata(lk) == first
+    # the second time only the small general file is read: the parameters come from the cache
+    assert lk.server.requests - n < 10 < n
