@@ -258,6 +258,9 @@ class MissionPlan:
     # DO_CHANGE_SPEED: the lowest horizontal speed asked for, flown for the whole path (one
     # speed per mission: the path is one smooth trajectory); None: the cruise speed
     speed_mps: float | None = None
+    # (point item, DO_* item after it): the DO item is "reached" with that point (as PX4
+    # reports it as it passes; MAVSDK's is_mission_finished waits for the last item)
+    followers: tuple[tuple[int, int], ...] = ()
 
 
 def plan_mission(
@@ -270,6 +273,9 @@ def plan_mission(
     takeoff_alt = takeoff_seq = land_seq = None
     land_here = False
     speed: float | None = None
+    followers: list[tuple[int, int]] = []
+    last_point: int | None = None
+    pending: list[int] = []  # DO items before any point: reached with the first one
     points: list[Vec3] = []
     seqs: list[int] = []
     for i, it in enumerate(items):
@@ -288,6 +294,11 @@ def plan_mission(
             v = requested_speed_mps(it)
             if v is not None:
                 speed = v if speed is None else min(speed, v)
+            if last_point is None:
+                pending.append(i)
+            else:
+                followers.append((last_point, i))
+            continue
         elif it.command == MAV_CMD_NAV_LAND:
             land_seq = i
             if _here(it):
@@ -298,9 +309,13 @@ def plan_mission(
                 seqs.append(i)
         else:
             raise MissionError(MAV_MISSION_UNSUPPORTED, f"item {i}: command {it.command}")
+        last_point = i
+        followers += [(i, d) for d in pending]
+        pending = []
     return MissionPlan(
-        takeoff_alt, takeoff_seq, tuple(points), tuple(seqs), land_seq, land_here, speed
-    )
+        takeoff_alt, takeoff_seq, tuple(points), tuple(seqs), land_seq, land_here, speed,
+        tuple(followers),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -311,6 +326,7 @@ class MissionTrajectory:
     trajectory: Waypoints
     point_seqs: tuple[int, ...]
     land_seq: int | None
+    followers: tuple[tuple[int, int], ...] = ()  # MissionPlan.followers
 
     @property
     def times_s(self) -> tuple[float, ...]:
@@ -322,6 +338,7 @@ class MissionTrajectory:
         for t, s in zip(self.times_s, self.point_seqs, strict=True):
             if s >= 0 and t0_s < t <= t1_s and s not in out:
                 out.append(s)
+                out += [d for p, d in self.followers if p == s]
         return out
 
 
@@ -372,4 +389,4 @@ def mission_trajectory(
         seqs.append(-1)
     speed, min_seg = mission_speed_mps(params, pts, plan.speed_mps)
     traj = Waypoints(tuple(pts), speed_mps=speed, min_segment_s=min_seg, yaw_rad=yaw_rad)
-    return MissionTrajectory(traj, tuple(seqs), plan.land_seq)
+    return MissionTrajectory(traj, tuple(seqs), plan.land_seq, plan.followers)

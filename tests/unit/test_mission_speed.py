@@ -65,3 +65,12 @@ def test_no_change_and_climb_speeds_leave_the_cruise_speed() -> None:
     for it in items:
         ms.check_item(it, HOME, HOME, LIMITS)
     assert ms.plan_mission(items, HOME).speed_mps is None
+
+
+def test_speed_items_are_reached_with_the_point_before_them() -> None:
+    """MAVSDK's is_mission_finished waits for the last item, a DO_CHANGE_SPEED here."""
+    items = with_speeds(1.0, 0.5)  # takeoff 0, wp 1, speed 2, wp 3, speed 4
+    plan = ms.plan_mission(items, HOME)
+    assert plan.followers == ((1, 2), (3, 4))
+    run = ms.mission_trajectory(plan, (0.0, 0.0, 0.0), AutopilotParams())
+    assert run.reached_between(-1.0, run.trajectory.duration_s + 1.0) == [0, 1, 2, 3, 4]
