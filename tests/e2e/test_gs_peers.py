@@ -189,6 +189,9 @@ def _fly(peer: Peer) -> None:
     o = observe(url, lambda o: armed(o) is False, 30, "disarmed")
     alt = o.last.get("GLOBAL_POSITION_INT")
     assert alt is None or abs(alt.relative_alt / 1000.0) < 0.5
+    if peer.name == "PX4":  # PX4 logged the flight (ULog); the download is the unit tests'
+        listed = ok(gs(url, "log", "list"))
+        assert re.search(r"│ 0 +│ [1-9]\d+ ", listed), listed
 
 
 def test_gs_flies_px4_sih(px4_sih: Peer) -> None:
