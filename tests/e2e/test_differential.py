@@ -18,6 +18,7 @@ the dialects; the checks read the vehicle's raw messages.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Iterator
@@ -87,19 +88,27 @@ class Target:
             return None
 
 
-def _quadsil(tmp: Path) -> Iterator[Target]:
+@contextlib.contextmanager
+def quadsil_stack(tmp: Path, api_port: int | None = None, seed: int = 3) -> Iterator[str]:
+    """`gs sitl`'s stack (simplant + autopilot, lockstep, ground start) on free ports; yields
+    the GCS link URL. api_port: where the API link sends (MAVSDK listens there)."""
     from groundstation.sitl import Sitl, SitlConfig
 
     cfg = SitlConfig(
-        scenario="hover", seed=3, plant_port=free_udp_port(), gcs_port=free_udp_port(),
-        api_port=None, gcs_bind_port=free_udp_port(), api_bind_port=free_udp_port(),
+        scenario="hover", seed=seed, plant_port=free_udp_port(), gcs_port=free_udp_port(),
+        api_port=api_port, gcs_bind_port=free_udp_port(), api_bind_port=free_udp_port(),
         zenoh_port=free_tcp_port(), log_dir=tmp / "logs",
     )  # fmt: skip
     sitl = Sitl(cfg).start()
     try:
-        yield Target(QUADSIL, cfg.gcs_listen_url, 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
+        yield cfg.gcs_listen_url
     finally:
         sitl.stop()
+
+
+def _quadsil(tmp: Path) -> Iterator[Target]:
+    with quadsil_stack(tmp) as url:
+        yield Target(QUADSIL, url, 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
 
 
 @pytest.fixture(scope="module")

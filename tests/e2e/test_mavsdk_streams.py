@@ -10,20 +10,21 @@ peers' default, 47.397742 N 8.545594 E, 488 m).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import threading
-from collections.abc import Iterator
 
 import pytest
 
-from tests.conftest import free_tcp_port, free_udp_port
+from tests.conftest import free_udp_port
+from tests.e2e.test_differential import quadsil_stack
 from tests.support.procs import wait_for
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
 from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
+
+from tests.e2e.test_mavsdk import mavsdk_system  # noqa: E402
 
 pytestmark = pytest.mark.e2e
 
@@ -33,39 +34,9 @@ SUBSCRIPTIONS = (
 )  # fmt: skip
 
 
-@contextlib.contextmanager
-def stack(tmp) -> Iterator[int]:
-    from groundstation.sitl import Sitl, SitlConfig
-
-    api = free_udp_port()
-    cfg = SitlConfig(
-        scenario="hover", seed=5, plant_port=free_udp_port(), gcs_port=free_udp_port(),
-        api_port=api, gcs_bind_port=free_udp_port(), api_bind_port=free_udp_port(),
-        zenoh_port=free_tcp_port(), log_dir=tmp / "logs",
-    )  # fmt: skip
-    sitl = Sitl(cfg).start()
-    try:
-        yield api
-    finally:
-        sitl.stop()
-
-
-@contextlib.contextmanager
-def mavsdk_system(port: int):
-    cfg = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
-    m = mavsdk.Mavsdk(cfg)
-    try:
-        assert m.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
-        system = m.first_autopilot(30.0)
-        assert system is not None, "MAVSDK found no autopilot"
-        yield system
-    finally:
-        m.destroy()
-        cfg.destroy()
-
-
 def test_telemetry_subscriptions_deliver_and_a_mission_with_speeds_flies(tmp_path) -> None:
-    with stack(tmp_path) as api, mavsdk_system(api) as system:
+    api = free_udp_port()
+    with quadsil_stack(tmp_path, api_port=api, seed=5), mavsdk_system(api) as system:
         tel, action, mission = Telemetry(system), Action(system), Mission(system)
         got: dict[str, object] = {}
         lock = threading.Lock()
