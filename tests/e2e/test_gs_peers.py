@@ -42,7 +42,7 @@ FIG8_SIZE_M = 2.0
 # ArduCopter --speedup / PX4_SIM_SPEED_FACTOR: faster than real time, but slow enough that
 # a 20 Hz-of-vehicle-time stream from one Python process keeps up on a busy 2-core machine.
 ARDU_SPEEDUP = 5.0
-PX4_SPEED = 2.0
+PX4_SPEED = 1.0  # PX4's own loop lags at 2x on a loaded 2-core machine (overshoots seen)
 
 
 def run_gs(url: str, *args: str, timeout_s: float = 180.0, sysid: int = 1):
@@ -152,9 +152,12 @@ def _fly(peer: Peer) -> None:
         ok(gs(url, "param", "set", "DISARM_DELAY", "0"))
     ok(gs(url, "arm", "--wait", "120"))
     ok(gs(url, "takeoff", str(TAKEOFF_M), "--wait"))
-    o = observe(url, lambda o: o.last.get("GLOBAL_POSITION_INT") is not None, 20, "altitude")
-    alt = o.last["GLOBAL_POSITION_INT"].relative_alt / 1000.0
-    assert alt == pytest.approx(TAKEOFF_M, abs=0.5), alt
+
+    def holding(o: Observer) -> bool:  # the hold after the climb (an overshoot settles)
+        gp = o.last.get("GLOBAL_POSITION_INT")
+        return gp is not None and abs(gp.relative_alt / 1000.0 - TAKEOFF_M) < 0.5
+
+    observe(url, holding, 20, f"holding {TAKEOFF_M} m above home")
 
     ok(gs(url, "goto", *(str(v) for v in GOTO_NEU)))
 
