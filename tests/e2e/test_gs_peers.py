@@ -41,7 +41,7 @@ GOTO_TOL_M = 0.5  # the issue's bound
 FIG8_SIZE_M = 2.0
 # ArduCopter --speedup / PX4_SIM_SPEED_FACTOR: faster than real time, but slow enough that
 # a 20 Hz-of-vehicle-time stream from one Python process keeps up on a busy 2-core machine.
-ARDU_SPEEDUP = 5.0
+ARDU_SPEEDUP = 10.0
 PX4_SPEED = 1.0  # PX4's own loop lags at 2x on a loaded 2-core machine (overshoots seen)
 
 
