@@ -52,7 +52,7 @@ TAKEOFF_M = 3.0
 TAKEOFF_TOL_M = 0.3  # each autopilot's altitude hold after its climb (baro + EKF)
 GOTO_NEU = (2.0, -1.0, 3.0)
 GOTO_TOL_M = 0.5  # the bound
-PX4_SPEED = 2.0  # PX4_SIM_SPEED_FACTOR
+PX4_SPEED = 1.0  # PX4_SIM_SPEED_FACTOR: faster starves PX4 on a loaded 2-core machine
 ARDU_SPEEDUP = 10.0
 
 
@@ -175,7 +175,7 @@ def test_an_unsupported_command_is_acked_unsupported(target: Target) -> None:
 def test_param_value_semantics(target: Target) -> None:
     lk = target.open()
     lk.mav.param_request_read_send(lk.target_system, 1, b"", 0)
-    first = lk.wait_for(lambda m: m.param_index == 0, "PARAM_VALUE", 3.0)
+    first = lk.wait_for(lambda m: m.param_index == 0, "PARAM_VALUE", 10.0)
     assert first is not None and first.param_count > 10
     # an unknown name gets no answer (both PX4 and ArduPilot stay silent)
     lk.mav.param_request_read_send(lk.target_system, 1, b"NO_SUCH_PARAM", -1)
