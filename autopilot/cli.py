@@ -71,6 +71,15 @@ def _parser() -> argparse.ArgumentParser:
         "sleeping (0: off); faster with a core per process, wasteful without",
     )
     p.add_argument("--timing-json", type=Path, help="write the run's timing + histograms here")
+    p.add_argument(
+        "--log-dir",
+        type=Path,
+        help="write a ULog of every armed flight here (<date>/<time>.ulg, as PX4), served "
+        "over MAVLink FTP and LOG_REQUEST_*; default: no flight logs",
+    )
+    p.add_argument(
+        "--log-rate", type=float, default=100.0, help="flight log samples per second (%(default)s)"
+    )
     return p
 
 
@@ -138,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    # SIGUSR1: "the measurement window starts now" (docs/timing.md; `gs bench` sends it).
+    signal.signal(signal.SIGUSR1, lambda _s, _f: ap.timing and ap.timing.mark_window())
     _schedule(args.cpu, args.priority)  # after build(): zenoh's threads keep normal priority
     mode = "real time" if args.realtime else "lockstep"
     print(
@@ -149,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ap.run(args.duration)
     finally:
+        if ap.flight_log is not None:
+            ap.flight_log.close(wait_s=2.0)
         ap.close()
         print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
         if args.signing_key is not None or args.plant_signing_key is not None:
@@ -227,7 +240,8 @@ def _report_timing(ap, path: Path | None) -> None:
     rep = ap.timing.report()
     rep["lockstep"] = ap.lockstep
     rep["counters"] = ap.counters.as_dict()
-    print("autopilot: timing " + json.dumps(_finite(rep)), flush=True)
+    line = {k: v for k, v in rep.items() if k != "late_events"}  # the file has them
+    print("autopilot: timing " + json.dumps(_finite(line)), flush=True)
     if path is not None:
         rep["histograms"] = {f: s.histogram() for f, s in ap.timing.stats.items()}
         try:
@@ -238,11 +252,11 @@ def _report_timing(ap, path: Path | None) -> None:
 
 def build(args: argparse.Namespace):
     from autopilot.control.registry import make_controller
-    from autopilot.core import Autopilot
     from autopilot.estimation import make_estimator
     from autopilot.estimation.params import OriginParams
     from autopilot.estimation.params import load_params as load_estimator_params
     from autopilot.flight.logic import FlightLogic
+    from autopilot.loop import PLANT_MESSAGES, Autopilot
     from autopilot.mavlink.gcs import GcsEndpoint
     from autopilot.mavlink.link import Link
     from autopilot.mavlink.udp_server import UdpServerLink
@@ -265,7 +279,7 @@ def build(args: argparse.Namespace):
         o = OriginParams("configured", origin.lat_deg, origin.lon_deg, origin.alt_m)
         return make_estimator("truth", replace(est_params, origin=o))
 
-    hover = float(getattr(controller, "hover_thrust_n", 0.8 * 9.81))
+    hover = controller.hover_thrust_n
     flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
     plant = (
         UdpServerLink(args.plant, args.sysid, 1, "plant")
@@ -273,11 +287,8 @@ def build(args: argparse.Namespace):
         else Link(args.plant, args.sysid, 1, "plant")  # serial, tcp: pymavlink's own
     )
     s = params.streams
-    if hasattr(plant, "wanted"):
-        from autopilot.core import PLANT_MESSAGES
-
-        plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
-        plant.fast = hilcodec.BY_ID  # the per-step HIL frames: struct, not pymavlink
+    plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
+    plant.fast = hilcodec.BY_ID  # the per-step HIL frames: struct, not pymavlink
     rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
     gcs = [
         GcsEndpoint(UdpServerLink(url, args.sysid, 1, name, _addr(bind)), s.heartbeat_hz, rates)
@@ -312,7 +323,12 @@ def build(args: argparse.Namespace):
         truth_factory=truth_factory,
         sysid=args.sysid,
     )
-    _wire_servers(ap, params, controller.params if hasattr(controller, "params") else None)
+    _wire_servers(ap, params, controller.params)
+    from autopilot import onboard
+
+    if args.log_dir is not None and not 1.0 <= args.log_rate <= 1000.0:
+        raise ValueError(f"--log-rate must be in [1, 1000] per second, got {args.log_rate}")
+    ap.flight_log = onboard.attach(ap, args.log_dir, args.log_rate)
     return ap, telemetry
 
 
@@ -330,16 +346,15 @@ def _wire_servers(ap, params, control_params) -> None:
         return ap.flight.armed and ap.flight.landed_state != LANDED_ON_GROUND
 
     def changed(new_ap, new_ctrl, name: str) -> None:
-        ap.params = new_ap
-        ap.flight.params = new_ap.flight
+        ap.apply_params(new_ap)
         if new_ctrl is not ap.controller.params or new_ap.controller.name != ap.controller_name:
             # A new controller with the new gains; its observers, network and auxiliary states
             # start again from zero (they converge within 1/L of a second, docs/parameters.md).
-            ap.controller = make_controller(new_ap.controller.name, params=new_ctrl)
-            ap.controller_name = new_ap.controller.name
+            ctrl = make_controller(new_ap.controller.name, params=new_ctrl)
+            ap.replace_controller(ctrl, new_ap.controller.name)
 
     store.on_change(changed)
-    ap.param_server = ParamServer(store, flying=flying)
+    ap.attach_params(ParamServer(store, flying=flying))
 
     def home():
         h = ap.home
@@ -349,13 +364,13 @@ def _wire_servers(ap, params, control_params) -> None:
 
         return GeoOrigin(h.lat_deg, h.lon_deg, h.alt_m)
 
-    ap.mission = MissionServer(
-        lambda: ap.params,
-        home=lambda: home() or ap.estimator.origin,
-        origin=lambda: ap.estimator.origin,
+    ap.attach_mission(
+        MissionServer(
+            lambda: ap.params,
+            home=lambda: home() or ap.estimator.origin,
+            origin=lambda: ap.estimator.origin,
+        )
     )
-    ap.flight.mission_progress = ap._on_mission_progress
-    ap.flight.on_landed = ap._on_landed
 
 
 def _addr(hostport: str) -> tuple[str, int] | None:

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from autopilot.core import trajectory_request
+from autopilot.command_checks import trajectory_request
 from autopilot.trajectory import make_trajectory
 from groundstation import dialects, trajstream
 from groundstation.dialects import ARDUPILOT, PX4, UnknownDialect, Unsupported
