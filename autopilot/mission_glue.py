@@ -151,6 +151,10 @@ class MissionGlue:
             if p.closest_m is not None:
                 self.events.append(Event(4, f"Mission item {p.seq} passed {p.closest_m:.2f} m off"))
             self.server.item_reached(p.seq, self.endpoints)
+            run = self.run
+            for point, do_item in run.followers if run is not None else ():
+                if point == p.seq:  # a DO_* item after it (DO_CHANGE_SPEED): passed with it
+                    self.server.item_reached(do_item, self.endpoints)
 
     def _stop(self) -> None:
         self.server.active = False
