@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass
 
 from groundstation import dialects
-from groundstation.link import GsError, Rejected, UsageError, VehicleLink
+from groundstation.link import GsError, NoVehicle, Rejected, UsageError, VehicleLink
 from quadsil.frames import GeoOrigin
 
 MAV_CMD_NAV_LAND = 21
@@ -200,6 +200,7 @@ class TrajectoryRequest:
 
 
 MAV_RESULT_UNSUPPORTED = 3
+STREAM_SILENCE_S = 5.0  # no heartbeat this long while streaming: the vehicle is gone
 
 
 def start_trajectory(link: VehicleLink, req: TrajectoryRequest):
@@ -275,6 +276,9 @@ def follow_stream(link: VehicleLink, timeout_s: float, on_progress=None) -> floa
             if time.monotonic() > end:
                 raise GsError(f"trajectory not finished within {timeout_s:g} s")
             hb = link.recv("HEARTBEAT", 0.25)
+            silent = time.monotonic() - link.last_wall.get("HEARTBEAT", time.monotonic())
+            if silent > max(STREAM_SILENCE_S, link.timeout_s):
+                raise NoVehicle(f"vehicle silent for {silent:.0f} s: trajectory stopped")
             if hb is not None and not is_armed(hb):
                 raise Rejected("vehicle disarmed during the trajectory")
             if hb is not None and mode_name(hb) != dialects.of(link).setpoint_mode:

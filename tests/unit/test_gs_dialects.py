@@ -111,3 +111,40 @@ def test_plan_leads_in_from_the_vehicle_and_ends_at_rest() -> None:
 def test_a_long_lead_in_is_slow() -> None:
     plan = trajstream.Plan.make(trajstream.shape("hover", None, None), 5.0, (10, 0, -3), (0, 0, -3))
     assert plan.lead_s == pytest.approx(1.875 * 10 / trajstream.LEAD_SPEED_MPS)
+
+
+def test_a_streamed_trajectory_stops_when_the_vehicle_goes_silent(monkeypatch) -> None:
+    """No hang: a vehicle that stops talking mid-stream ends the command (NoVehicle)."""
+    import time as _time
+
+    from groundstation import commands
+    from groundstation.link import NoVehicle
+
+    class Link:
+        def __init__(self) -> None:
+            self.timeout_s = 0.1
+            self.listeners: list = []
+            self.last_wall = {"HEARTBEAT": _time.monotonic()}
+            self.streamer = None
+            self.last_tracking = None
+            self.last = {"HEARTBEAT": hb(12, 0)}
+
+        def add_periodic(self, period_s, fn):
+            return [period_s, fn, 0.0]
+
+        def remove_periodic(self, job):
+            pass
+
+        def recv(self, types, timeout_s):
+            _time.sleep(0.01)
+            return None
+
+    lk = Link()
+    plan = trajstream.Plan.make(trajstream.shape("hover", None, None), 5.0, (0, 0, -3), (0, 0, -3))
+    lk.streamer = trajstream.Streamer(lk, plan, None)
+    lk.streamer.start_clock()
+    monkeypatch.setattr(commands, "STREAM_SILENCE_S", 0.2)
+    t0 = _time.monotonic()
+    with pytest.raises(NoVehicle, match="silent"):
+        commands.follow_stream(lk, 30.0)
+    assert _time.monotonic() - t0 < 5.0 and lk.streamer is None
