@@ -275,7 +275,12 @@ def mode(
 ) -> None:
     """Set the flight mode (MAV_CMD_DO_SET_MODE in the vehicle's dialect: PX4 or ArduPilot).
     A mode the vehicle does not have: exit 2."""
-    from groundstation import commands
+    from groundstation import commands, dialects
+
+    try:
+        dialects.check_mode_name(name)
+    except GsError as e:
+        raise fail(e) from None
 
     def run(lk: VehicleLink) -> None:
         commands.set_mode(lk, name)

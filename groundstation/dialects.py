@@ -245,6 +245,18 @@ def require(d: Dialect, command: str) -> None:
         raise Unsupported(f"{d.name} vehicle: gs {command} does not apply: {why}")
 
 
+def check_mode_name(name: str) -> None:
+    """UsageError (exit 2, before any link is opened) for a name no dialect has."""
+    errors = []
+    for d in DIALECTS.values():
+        try:
+            d.lookup_mode(name)
+            return
+        except Unsupported as e:
+            errors.append(str(e))
+    raise UsageError("; ".join(errors))
+
+
 def on_connect(link, hb) -> None:
     """What a dialect needs once per link: ArduPilot sends no telemetry until asked."""
     d = DIALECTS.get(hb.autopilot)

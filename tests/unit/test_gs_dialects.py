@@ -148,3 +148,11 @@ def test_a_streamed_trajectory_stops_when_the_vehicle_goes_silent(monkeypatch) -
     with pytest.raises(NoVehicle, match="silent"):
         commands.follow_stream(lk, 30.0)
     assert _time.monotonic() - t0 < 5.0 and lk.streamer is None
+
+
+def test_a_mode_no_dialect_has_is_a_usage_error_before_any_link() -> None:
+    with pytest.raises(dialects.UsageError, match="unknown mode 'nonsense'") as e:
+        dialects.check_mode_name("nonsense")
+    assert e.value.code == 2
+    dialects.check_mode_name("GUIDED")  # ArduPilot's
+    dialects.check_mode_name("AUTO.TRAJECTORY")  # quadsil's
