@@ -60,9 +60,11 @@ class Vehicle(Protocol):
 
     def estimate_ok(self) -> bool: ...
 
-    def estimate_reason(self) -> str:
-        """Why the estimate is not fit to fly ("" when it is): the pre-flight check's text."""
-        ...
+    def estimate_reason(self) -> str: ...
+
+    def time_boot_ms(self) -> int: ...
+
+    def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool: ...
 
     def set_home(self) -> None: ...
 
@@ -190,6 +192,8 @@ def cmd_message_interval(
 def cmd_request_message(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
     if not math.isfinite(p[0]):
         return MAV_RESULT_DENIED, f"Request denied: message id {p[0]}"
+    if v.request_from_services(ep, int(p[0])):
+        return MAV_RESULT_ACCEPTED, ""
     if ep.request(int(p[0]), v.snapshot()):
         return MAV_RESULT_ACCEPTED, ""
     return MAV_RESULT_DENIED, f"Request denied: message {int(p[0])} not available"

@@ -88,6 +88,9 @@ class Autopilot:
     mission: MissionServer | None = None  # attach_mission()
     param_server: ParamServer | None = None  # attach_params()
     last_gcs_heartbeat_wall: float | None = None
+    # Called with the Autopilot after every control tick, after the send (the flight log).
+    after_tick: list[Callable[[Any], None]] = field(default_factory=list)
+    flight_log: Any = None  # autopilot.flightlog.FlightLog, with --log-dir (closed at exit)
     # the parts (built in __post_init__)
     router: GcsRouter = field(init=False)
     commands: CommandService = field(init=False)
@@ -109,13 +112,13 @@ class Autopilot:
     _autostarted: bool = False
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
+    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
+    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
     _stop: bool = False
     _next_housekeeping: float = 0.0
     _health: EstimatorHealth | None = None
     _reference: Reference | None = None
     _last_gps: Any = None
-    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
-    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
 
     def __post_init__(self) -> None:
         self.truth = Truth(self.truth_factory)
@@ -171,6 +174,11 @@ class Autopilot:
     def u_applied(self) -> Inputs:
         """The inputs last sent (u1 N, u2..u4 N m)."""
         return self._u_applied
+
+    @property
+    def services(self) -> list:
+        """The self-contained GCS services (FTP, the log protocol): append to add one."""
+        return self.router.services
 
     @property
     def failsafe(self) -> str | None:
@@ -392,6 +400,8 @@ class Autopilot:
                 t, state, out, self._last_out, health, self.failsafe, self.flight.armed,
                 self.estimator.name, self.controller_name, self._truth_state,
             )  # fmt: skip
+        for hook in self.after_tick:
+            hook(self)
 
     def _maybe_autostart(self, est_ok: bool) -> None:
         name = self.params.flight.autostart_trajectory
@@ -410,6 +420,7 @@ class Autopilot:
         return self.truth.state(self.plant, self.estimator.origin)
 
     def close(self) -> None:
+        self.router.close()
         if self.telemetry is not None:
             self.telemetry.close()
         for lk in (self.plant, *(g.link for g in self.gcs)):
@@ -456,8 +467,10 @@ class Autopilot:
         return self._health is not None and self._health.valid
 
     def estimate_reason(self) -> str:
-        h = self._health
-        return "no sensor data yet" if h is None else h.reason
+        return self._health.reason if self._health is not None else "no sensor data yet"
+
+    def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool:
+        return self.router.request(ep, msg_id, self.time_boot_ms())
 
     def offboard_alive(self) -> bool:
         return self.setpoints.alive(time.monotonic())

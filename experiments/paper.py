@@ -24,10 +24,20 @@ from autopilot.control.params import ControlParams, SMCAxes, load_params
 from experiments import figures
 from experiments.closed_loop import RunResult, run_scenario, save_npz
 from experiments.metrics import compute_metrics
-from experiments.tuning import BOUNDS, HELDOUT, TILT_LIMIT_DEG, TRAIN, fair_params, pid_axes
+from experiments.tuning import (
+    BOUNDS,
+    HELDOUT,
+    RATE_HZ,
+    TILT_LIMIT_DEG,
+    TRAIN,
+    fair_params,
+    pid_axes,
+)
 
 SCENARIO = "paper"
 HEAVY_MASS_KG = 1.0  # m g = 9.81 N > 9 N: cannot even hover
+HELDOUT_RATE_HZ = RATE_HZ  # the tuning's (500 Hz, control and RK4)
+HELDOUT_DURATION_S = 12.0  # the tuning's run length: RMS over [5, 12] s, max over [10, 12] s
 CONTROLLERS = ("ft", "ft_tuned", "pid", "smc")
 TUNED_ON = {
     "ft": "the paper's table (not tuned here)",
@@ -218,14 +228,47 @@ def _metrics(r: RunResult) -> dict[str, Any]:
     return compute_metrics(r, r.meta["thrust_max_n"], r.meta["moment_max"])
 
 
+def _cache_key(task: dict[str, Any]) -> str:
+    import hashlib
+
+    # only what the run depends on: the controller's own gains table, not the others'
+    p: ControlParams = task["params"]
+    gains = getattr(p, task["controller"])
+    fields = {k: v for k, v in sorted(task.items()) if k not in ("group", "key", "cache", "params")}
+    fields["params"] = (p.vehicle, p.limits, gains)
+    return hashlib.sha1(repr(fields).encode()).hexdigest()[:16]
+
+
 def study_run(task: dict[str, Any]) -> tuple[dict[str, Any], RunResult | None]:
-    """One run of the study on a dask worker: (its metrics, the run itself if `keep`)."""
+    """One run of the study on a dask worker: (its metrics, the run itself if `keep`).
+    With task["cache"] (a folder), a run flown before with the same inputs (controller,
+    scenario, gains, rate...) is read back instead of flown again."""
+    cache = Path(task["cache"]) / f"{_cache_key(task)}.pkl" if task.get("cache") else None
+    if cache is not None and cache.exists():
+        import pickle
+
+        return pickle.loads(cache.read_bytes())
+    out = _study_run(task)
+    if cache is not None:
+        import pickle
+
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_bytes(pickle.dumps(out))
+    return out
+
+
+def _study_run(task: dict[str, Any]) -> tuple[dict[str, Any], RunResult | None]:
+    rate = task.get("rate_hz", 1000.0)
     r = run_scenario(
         task["controller"],
         scenario=task["scenario"],
         params=task["params"],
         mass_kg=task.get("mass_kg"),
         name=task["name"],
+        rate_hz=rate,
+        physics_rate_hz=None if rate == 1000.0 else rate,
+        duration_s=task.get("duration_s"),
+        record_internals=task.get("keep", False) or rate == 1000.0,
     )
     return _metrics(r), (r if task.get("keep") else None)
 
@@ -240,31 +283,33 @@ def study_tasks(base: ControlParams, extras: bool) -> list[dict[str, Any]]:
     ]  # fmt: skip
     if not extras:
         return t
-    # the training scenarios' scores come from the tuning itself (results/tuning)
-    for label, scenarios in (("heldout", HELDOUT),):
-        for sc in scenarios:
-            for n in CONTROLLERS:
-                t.append({"group": label, "key": (sc, n), "controller": n, "scenario": sc,
-                          "params": fair, "name": f"{n}_{sc}"})  # fmt: skip
-    for n in CONTROLLERS:
+    # the training scenarios' scores come from the tuning itself (results/tuning); the
+    # held-out ones fly as the tuning did (HELDOUT_RATE_HZ, HELDOUT_DURATION_S: CPU)
+    for sc in HELDOUT:
+        for n in CONTROLLERS:
+            t.append({"group": "heldout", "key": (sc, n), "controller": n, "scenario": sc,
+                      "params": fair, "name": f"{n}_{sc}", "rate_hz": HELDOUT_RATE_HZ,
+                      "duration_s": HELDOUT_DURATION_S})  # fmt: skip
+    for n in CONTROLLERS:  # 8 s are enough to fall 25 m
         t.append({"group": "heavy", "key": n, "controller": n, "scenario": SCENARIO,
-                  "params": fair, "mass_kg": HEAVY_MASS_KG, "name": f"{n}_heavy"})  # fmt: skip
-    # a few ablations only (CPU): the rest are one `--params` run away (docs/controller.md)
-    ablations: list[tuple[str, ControlParams]] = [("paper_limits_no_tilt_limit", base)]
-    for label, sw in (
-        ("observers_off", {"observers": False}),
-        ("all_off", {"network": False, "observers": False, "auxiliary": False,
-                     "finite_time": False}),
-    ):  # fmt: skip
-        ablations.append((label, ablation_params(fair, **sw)))
-    ablations.append(("tilt_limit_30deg", tilt_params(base, 30.0)))
+                  "params": fair, "mass_kg": HEAVY_MASS_KG, "name": f"{n}_heavy",
+                  "duration_s": 8.0})  # fmt: skip
+    # two checks only (CPU): the ablations are one `--params` run away (docs/controller.md)
+    ablations: list[tuple[str, ControlParams]] = [
+        ("paper_limits_no_tilt_limit", base),
+        ("observers_off", ablation_params(fair, observers=False)),
+    ]
     for label, p in ablations:
         t.append({"group": "ablation", "key": label, "controller": "ft", "scenario": SCENARIO,
                   "params": p, "name": f"ft_{label}"})  # fmt: skip
     for label, (ctrl, p) in former_baselines(base).items():
-        for sc in (SCENARIO, "strong_disturbance", "heavy"):
+        for sc, rate, dur in (
+            (SCENARIO, 1000.0, None),
+            ("strong_disturbance", HELDOUT_RATE_HZ, HELDOUT_DURATION_S),
+        ):
             t.append({"group": "former", "key": (label, sc), "controller": ctrl,
-                      "scenario": sc, "params": p, "name": f"{label}_{sc}"})  # fmt: skip
+                      "scenario": sc, "params": p, "name": f"{label}_{sc}",
+                      "rate_hz": rate, "duration_s": dur})  # fmt: skip
     return t
 
 
@@ -300,6 +345,8 @@ def run_study(
     scheduler: str | None = None,
     workers: int | None = None,
     processes: bool = True,
+    cache: bool = False,
+    controllers: tuple[str, ...] = ("ft", "ft_tuned", "pid", "smc"),
 ) -> dict:
     """Every run of the study on a dask cluster (a local one by default), then the table,
     the JSON and the figures in `out`."""
@@ -308,7 +355,10 @@ def run_study(
     out.mkdir(parents=True, exist_ok=True)
     base = load_params(params_path)
     t0 = time.perf_counter()
-    tasks = study_tasks(base, extras)
+    tasks = [t for t in study_tasks(base, extras) if t["controller"] in controllers]
+    if cache:
+        for t in tasks:
+            t["cache"] = str(out / "cache")
     with open_client(scheduler, workers, processes) as client:
         results, failures = run_tasks(client, study_run, tasks)
     if failures:
@@ -412,7 +462,11 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         text += scenario_table(tr["train"], CONTROLLERS)
     else:
         text += "No results/tuning/tuning.json: run `make tune` for the training scores.\n"
-    text += "\n## Held-out scenarios (none of them seen by the tuning)\n\n" + cell_doc
+    text += (
+        "\n## Held-out scenarios (none of them seen by the tuning)\n\n"
+        f"{HELDOUT_RATE_HZ:g} Hz (control and RK4) and {HELDOUT_DURATION_S:g} s runs as in the "
+        f"tuning (RMS over [5, {HELDOUT_DURATION_S:g}] s). " + cell_doc
+    )
     text += scenario_table(sets["heldout"], CONTROLLERS)
     text += "\n## Sweep (`make sweep`)\n\n"
     if "sweep" in extra:
@@ -427,7 +481,7 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         if isinstance(m, dict):
             rms = _fmt(m["rms_position_error_m"], 100.0, "{:.1f}")
             settle = _fmt(m["settling_time_s"], 1.0, "{:.3f}")
-            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N) | {rms} | "
+            text += f"| {name}, plant mass {HEAVY_MASS_KG} kg (m g > 9 N), 8 s | {rms} | "
             text += _tail(m, settle)
     for name, m in extra["ft_ablations"].items():
         rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
@@ -435,7 +489,8 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         text += f"| ft, {name.replace('_', ' ')} | {rms} | " + _tail(m, settle)
     text += (
         "\n## The former baselines (RMS-optimal on the paper scenario alone, no bounds, no "
-        "tilt limit)\n\n" + cell_doc
+        f"tilt limit)\n\npaper at 1 kHz, 20 s; strong_disturbance at {HELDOUT_RATE_HZ:g} Hz, "
+        f"{HELDOUT_DURATION_S:g} s. " + cell_doc
     )
     former = extra["former_baselines"]
     scen = list(next(iter(former.values())))
@@ -457,8 +512,28 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--scheduler", default=None, help="dask scheduler (default: a local cluster)")
     ap.add_argument("--workers", type=int, default=None, help="local cluster worker processes")
+    ap.add_argument(
+        "--cache", action="store_true", help="reuse runs flown before with the same inputs"
+    )
+    ap.add_argument(
+        "--prefetch", default=None, help="only fly these controllers' runs into the cache, e.g. ft"
+    )
     a = ap.parse_args(argv)
     from experiments.parallel import SchedulerUnreachable
+
+    if a.prefetch:
+        from experiments.parallel import open_client, run_tasks
+
+        base = load_params(a.params)
+        wanted = a.prefetch.split(",")
+        tasks = [t for t in study_tasks(base, not a.no_extras)
+                 if t["controller"] in wanted or t["group"] == "former"]  # fmt: skip
+        for t in tasks:
+            t["cache"] = str(Path(a.out) / "cache")
+        with open_client(a.scheduler, a.workers) as client:
+            _, failures = run_tasks(client, study_run, tasks)
+        print(f"prefetched {len(tasks) - len(failures)} of {len(tasks)} runs")
+        return 0
 
     try:
         run_study(
@@ -469,6 +544,7 @@ def main(argv: list[str] | None = None) -> int:
             sweep_summary=Path(a.sweep),
             scheduler=a.scheduler,
             workers=a.workers,
+            cache=a.cache,
         )
     except SchedulerUnreachable as e:
         print(f"paper: {e}", file=sys.stderr)

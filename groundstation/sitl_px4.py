@@ -15,7 +15,6 @@ running stack is refused before anything starts.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import subprocess
@@ -25,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from groundstation.link import GsError
-from groundstation.sitl import Child, SitlBusy
+from groundstation.sitl import Child, SitlBusy, serve
 from quadsil import supervise
 
 REPO_DIR = Path(__file__).resolve().parent.parent
@@ -114,6 +113,10 @@ class Px4SitlConfig:
     log_dir: Path = field(default_factory=lambda: Path("runs/sitl"))
     python: str = sys.executable
     peers: Path | None = None  # None: find_peers()
+    # lockstep held to F x real time (simplant --speed-factor, PX4_SIM_SPEED_FACTOR for PX4);
+    # "max": as fast as both answer (tests)
+    speed_factor: str = "1"
+    plant_args: list[str] = field(default_factory=list)  # more simplant options (--duration)
 
     @property
     def sysid(self) -> int:
@@ -139,14 +142,19 @@ class Px4SitlConfig:
             a += ["--scenario", self.scenario]
         if not self.lockstep:
             a.append("--realtime")
+        else:
+            a += ["--speed-factor", self.speed_factor]
         if self.seed is not None:
             a += ["--seed", str(self.seed)]
         if self.ideal:
             a.append("--ideal")
-        return a
+        return a + list(self.plant_args)
 
     def px4_env(self) -> dict[str, str]:
         env = dict(os.environ, PX4_SIM_MODEL=PX4_MODEL)
+        env.pop("PX4_SIM_SPEED_FACTOR", None)  # PX4 follows the plant's clock in lockstep
+        if self.lockstep and self.speed_factor not in ("max", "inf"):
+            env["PX4_SIM_SPEED_FACTOR"] = self.speed_factor
         for k, v in {**read_params(self.params_file), **self.params}.items():
             env[f"PX4_PARAM_{k}"] = str(v)
         return env
@@ -273,10 +281,8 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
                  console) -> dict[str, int]:  # fmt: skip
     """`gs sitl --autopilot px4`: start both, wait for PX4's "Ready for takeoff", print the
     endpoints, run until Ctrl-C / SIGTERM / SIGHUP / duration_s, stop both."""
-    from rich.table import Table
-
     sitl = Px4Sitl(cfg)
-    with supervise.parent_signals_as_interrupt():
+    with supervise.parent_signals_as_interrupt():  # SIGTERM, SIGHUP as Ctrl-C
         try:
             try:
                 sitl.start()
@@ -287,20 +293,53 @@ def run_px4_sitl(cfg: Px4SitlConfig, ready_timeout_s: float, duration_s: float |
                 waited = sitl.wait_ready(ready_timeout_s)
             except (Px4Missing, RuntimeError, ValueError, OSError) as e:
                 raise GsError(str(e)) from None
-            t = Table(title=f"PX4 on simplant ready ({waited:.1f} s)", show_header=False)
-            for k, v in sitl.endpoints().items():
-                t.add_row(k, v)
-            console.print(t)
-            console.print("Ctrl-C stops both processes.")
-            end = math.inf if duration_s is None else time.monotonic() + duration_s
-            while time.monotonic() < end:
-                d = sitl.dead()
-                if d is not None:
-                    raise GsError(f"{d.name} exited with {d.p.returncode}:\n{d.tail()}")
-                time.sleep(0.2)
+            serve(sitl, console, f"PX4 on simplant ready ({waited:.1f} s)", duration_s)
         except KeyboardInterrupt:
             pass
         finally:
             codes = sitl.stop()
     console.print(f"stopped: {codes}")
     return codes
+
+
+def sitl_command(instance: int, realtime: bool, scenario: str | None, seed: int | None,
+                 log_dir: Path, duration_s: float | None, ready_timeout_s: float, console,
+                 speed_factor: str = "1") -> dict[str, int]:  # fmt: skip
+    """`gs sitl --autopilot px4 --instance I`: the CLI's whole hook is a call to this."""
+    if not 0 <= instance <= 9:
+        raise GsError(f"--instance {instance}: PX4 SITL takes 0..9")
+    cfg = Px4SitlConfig(instance=instance, lockstep=not realtime, scenario=scenario, seed=seed,
+                        log_dir=log_dir, speed_factor=speed_factor)  # fmt: skip
+    return run_px4_sitl(cfg, ready_timeout_s, duration_s, console)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m groundstation.sitl_px4`: the launcher on its own (what `gs sitl --autopilot
+    px4` runs)."""
+    import argparse
+
+    from rich.console import Console
+
+    p = argparse.ArgumentParser(prog="python -m groundstation.sitl_px4", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--instance", type=int, default=1, help="PX4 instance I (ports + I)")
+    p.add_argument("--log-dir", type=Path, default=Path("runs/sitl"), help="run folder")
+    p.add_argument("--scenario", default="hover", help="simplant scenario")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--realtime", action="store_true", help="simplant on the wall clock")
+    p.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
+    p.add_argument("--timeout", type=float, default=60.0, help="wait S for PX4 to be ready")
+    p.add_argument("--speed-factor", default="1", help="lockstep at F x real time, or max")
+    a = p.parse_args(argv)
+    console = Console()
+    try:
+        sitl_command(a.instance, a.realtime, a.scenario, a.seed, a.log_dir, a.duration,
+                     a.timeout, console, a.speed_factor)  # fmt: skip
+    except GsError as e:
+        Console(stderr=True).print(f"[red]error:[/] {e}")
+        return e.code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,8 +17,8 @@ from autopilot.mavlink import ftp
 from autopilot.mavlink.ftp import Payload
 from tests import peers
 from tests.conftest import free_udp_port
-from tests.e2e.test_protocol_support import vehicle
 from tests.support.procs import mavutil
+from tests.support.protocol import vehicle
 
 pytestmark = pytest.mark.e2e
 
