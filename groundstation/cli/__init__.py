@@ -7,7 +7,7 @@ One module per kind of command; each registers its commands on `app` (or a group
 groundstation/cli/app.py, which also holds the global options and the link/exit-code helpers:
 - vehicle.py: status, arm, disarm, takeoff, land, hold, mode, goto
 - flight.py: offboard, trajectory, formation
-- mission.py, param.py: the `gs mission ...` and `gs param ...` groups
+- mission.py, param.py, log.py: the `gs mission ...`, `gs param ...` and `gs log ...` groups
 - views.py: record, watch, plot
 - stack.py: sitl, demo, bench
 A new command: a new module here (`from groundstation.cli.app import app`, then
@@ -24,7 +24,7 @@ import importlib
 
 from groundstation.cli.app import app
 
-COMMAND_MODULES = ("vehicle", "flight", "mission", "param", "views", "stack")  # help order
+COMMAND_MODULES = ("vehicle", "flight", "mission", "param", "log", "views", "stack")  # help order
 for _name in COMMAND_MODULES:
     importlib.import_module(f"groundstation.cli.{_name}")
 

@@ -8,8 +8,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from groundstation.cli.app import NEGATIVE_NUMBERS_OK, app, out, with_link
-from groundstation.link import VehicleLink
+from groundstation.cli.app import NEGATIVE_NUMBERS_OK, app, fail, out, with_link
+from groundstation.link import GsError, VehicleLink
 
 
 @app.command()
@@ -150,7 +150,12 @@ def mode(
 ) -> None:
     """Set the flight mode (MAV_CMD_DO_SET_MODE in the vehicle's dialect: PX4 or ArduPilot).
     A mode the vehicle does not have: exit 2."""
-    from groundstation import commands
+    from groundstation import commands, dialects
+
+    try:
+        dialects.check_mode_name(name)  # known in no dialect: exit 2 before any link
+    except GsError as e:
+        raise fail(e) from None
 
     def run(lk: VehicleLink) -> None:
         commands.set_mode(lk, name)

@@ -18,6 +18,7 @@ the dialects; the checks read the vehicle's raw messages.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Iterator
@@ -51,7 +52,7 @@ TAKEOFF_M = 3.0
 TAKEOFF_TOL_M = 0.3  # each autopilot's altitude hold after its climb (baro + EKF)
 GOTO_NEU = (2.0, -1.0, 3.0)
 GOTO_TOL_M = 0.5  # the issue's bound
-PX4_SPEED = 2.0  # PX4_SIM_SPEED_FACTOR
+PX4_SPEED = 1.0  # PX4_SIM_SPEED_FACTOR: faster starves PX4 on a loaded 2-core machine
 ARDU_SPEEDUP = 10.0
 
 
@@ -87,19 +88,27 @@ class Target:
             return None
 
 
-def _quadsil(tmp: Path) -> Iterator[Target]:
+@contextlib.contextmanager
+def quadsil_stack(tmp: Path, api_port: int | None = None, seed: int = 3) -> Iterator[str]:
+    """`gs sitl`'s stack (simplant + autopilot, lockstep, ground start) on free ports; yields
+    the GCS link URL. api_port: where the API link sends (MAVSDK listens there)."""
     from groundstation.sitl import Sitl, SitlConfig
 
     cfg = SitlConfig(
-        scenario="hover", seed=3, plant_port=free_udp_port(), gcs_port=free_udp_port(),
-        api_port=None, gcs_bind_port=free_udp_port(), api_bind_port=free_udp_port(),
+        scenario="hover", seed=seed, plant_port=free_udp_port(), gcs_port=free_udp_port(),
+        api_port=api_port, gcs_bind_port=free_udp_port(), api_bind_port=free_udp_port(),
         zenoh_port=free_tcp_port(), log_dir=tmp / "logs",
     )  # fmt: skip
     sitl = Sitl(cfg).start()
     try:
-        yield Target(QUADSIL, cfg.gcs_listen_url, 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
+        yield cfg.gcs_listen_url
     finally:
         sitl.stop()
+
+
+def _quadsil(tmp: Path) -> Iterator[Target]:
+    with quadsil_stack(tmp) as url:
+        yield Target(QUADSIL, url, 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +175,7 @@ def test_an_unsupported_command_is_acked_unsupported(target: Target) -> None:
 def test_param_value_semantics(target: Target) -> None:
     lk = target.open()
     lk.mav.param_request_read_send(lk.target_system, 1, b"", 0)
-    first = lk.wait_for(lambda m: m.param_index == 0, "PARAM_VALUE", 3.0)
+    first = lk.wait_for(lambda m: m.param_index == 0, "PARAM_VALUE", 10.0)
     assert first is not None and first.param_count > 10
     # an unknown name gets no answer (both PX4 and ArduPilot stay silent)
     lk.mav.param_request_read_send(lk.target_system, 1, b"NO_SUCH_PARAM", -1)
