@@ -34,6 +34,7 @@ INSTANCES: dict[str, int] = {
     "px4_ftp": 6,
     "px4_sitl_launcher": 7,  # px4-plant (was px4_bench: gs bench --autopilot px4 not done)
     "px4_sih_mavsdk": 8,
+    "px4_gs_sitl_cli": 9,  # `gs sitl --autopilot px4` through the CLI
     "arducopter_differential": 1,
     "arducopter_gs": 2,
 }

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from groundstation.cli.app import app, exit_codes, fail, get_opts, out
-from groundstation.link import GsError
+from groundstation.link import GsError, UsageError
 from quadsil import wire
 
 
@@ -48,15 +48,38 @@ def sitl(
             max=64,
         ),
     ] = 1,
+    autopilot: Annotated[
+        str,
+        typer.Option(
+            help="quadsil (this project's) or px4 (PX4 SITL from $QUADSIL_PEERS or "
+            "../shared/peers on simplant, docs/px4.md)"
+        ),
+    ] = "quadsil",
+    instance: Annotated[
+        int, typer.Option(help="--autopilot px4: PX4's instance (ports + I)", min=0, max=9)
+    ] = 1,
 ) -> None:
     """Start simplant + autopilot (the SIL stack) and keep them running.
 
     Lockstep by default (--realtime for wall-clock time). Waits until the vehicle is ready
     (heartbeat, healthy estimator), prints the endpoints; Ctrl-C stops both cleanly.
+    --autopilot px4: simplant + PX4 SITL (PX4's ports for --instance, docs/px4.md).
     """
     from groundstation.sitl import SitlConfig, run_sitl
 
     o = get_opts(ctx)
+    if autopilot not in ("quadsil", "px4"):
+        raise fail(UsageError(f"--autopilot {autopilot!r}: quadsil or px4"))
+    if autopilot == "px4":
+        from groundstation.sitl_px4 import sitl_command
+
+        try:
+            sitl_command(instance, realtime, scenario, seed, log_dir, duration,
+                         o.timeout if o.timeout != 10.0 else 90.0, out,
+                         speed_factor=speed_factor)  # fmt: skip
+        except GsError as e:
+            raise fail(e) from None
+        return
     cfg = SitlConfig(
         lockstep=not realtime,
         speed_factor=speed_factor,
