@@ -414,6 +414,7 @@ class Autopilot:
             self._publisher.tick(
                 t, state, out, self._last_out, health, self.failsafe, self.flight.armed,
                 self.estimator.name, self.controller_name, self._truth_state,
+                self.home.position_m if self.home is not None else None,
             )  # fmt: skip
         for hook in self.after_tick:
             hook(self)

@@ -67,6 +67,7 @@ class Publisher:
         estimator_name: str,
         controller_name: str,
         truth: Callable[[], VehicleState | None],
+        home_m: tuple[float, float, float] | None = None,
     ) -> None:
         tm = self.telemetry
         if tm.should_publish("state", t):
@@ -81,5 +82,7 @@ class Publisher:
         if self.timing is not None and tm.should_publish("timing", t):
             tm.publish("timing", t, self.timing.payload())
         failsafe = failsafe or (None if health.valid else f"estimator: {health.reason}")
-        payload = schema.status_payload(armed, out.mode, failsafe, health.valid, self.lockstep)
+        payload = schema.status_payload(
+            armed, out.mode, failsafe, health.valid, self.lockstep, home_m
+        )
         tm.publish("status", t, payload)

@@ -19,7 +19,7 @@ docs/telemetry.md is written from it and a test checks every builder against it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from autopilot.types import ControlOutput, Reference, VehicleState
@@ -99,6 +99,7 @@ TOPIC_FIELDS: dict[str, dict[str, tuple[str, str, str]]] = {
         "failsafe": ("str|null", "", "active failsafe reason, null if none"),
         "estimator_healthy": ("bool", "", "estimator health check passes"),
         "lockstep": ("bool", "", "clock is the plant's simulation time"),
+        "home_m": ("list|null", "m", "home, world ENU from the local origin; null until set"),
     },
 }
 
@@ -171,6 +172,7 @@ def status_payload(
     failsafe: str | None = None,
     estimator_healthy: bool = True,
     lockstep: bool = False,
+    home_m: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     return {
         "armed": bool(armed),
@@ -178,6 +180,7 @@ def status_payload(
         "failsafe": failsafe,
         "estimator_healthy": bool(estimator_healthy),
         "lockstep": bool(lockstep),
+        "home_m": None if home_m is None else [float(v) for v in home_m],
     }
 
 

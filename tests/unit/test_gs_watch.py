@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import pytest
 from rich.console import Console
 
 from groundstation.watch import (
@@ -103,3 +104,18 @@ def test_watch_shows_n_e_u_from_home_when_the_status_carries_home() -> None:
     assert "+0.40" in rows["N"] and "+0.75" in rows["E"] and "+2.20" in rows["U"]
     row = dict(zip(FLEET_COLUMNS, fleet_row(1, v), strict=True))
     assert row["position N E U m"] == "+0.4 +0.8 +2.2"
+
+
+def test_the_autopilots_status_payload_carries_home_as_watch_reads_it() -> None:
+    """The contract between autopilot.telemetry_schema and groundstation.watch: home_m is
+    world ENU from the local origin, null until home is set, and a documented field."""
+    from autopilot import telemetry_schema as schema
+    from groundstation.watch import view_frame
+
+    p = schema.status_payload(True, "hold", None, True, True, (0.25, 0.1, -0.2))
+    assert p["home_m"] == [0.25, 0.1, -0.2]
+    assert "home_m" in schema.TOPIC_FIELDS["status"]
+    name, home_ned = view_frame(p)
+    assert "from home" in name and home_ned == pytest.approx((0.1, 0.25, 0.2))
+    p = schema.status_payload(False, "disarmed")
+    assert p["home_m"] is None and "origin" in view_frame(p)[0]
