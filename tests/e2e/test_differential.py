@@ -327,3 +327,14 @@ def test_the_streams_mavsdk_subscribes_to(target: Target) -> None:
     assert (h.lat, h.lon) == pytest.approx((gp.lat, gp.lon), abs=20)  # ~2 m: truth vs EKF
     for msg_id in (375, 115):
         lk.command_long(511, [msg_id, 0])
+
+
+@pytest.mark.parametrize("target", [PX4_SIH, PX4_SIMPLANT], indirect=True)
+def test_the_flight_log_is_listed(target: Target) -> None:
+    """After the flight above, LOG_ENTRY lists PX4's ULog of the session (~11 MB: the
+    download itself is tested on a fake vehicle, tests/unit/test_gs_logs.py). quadsil: `gs
+    sitl` starts its autopilot without --log-dir, so it serves no logs (not compared)."""
+    from groundstation import logs
+
+    entries = logs.list_logs(target.open())
+    assert entries and all(e.size_bytes > 0 for e in entries), entries

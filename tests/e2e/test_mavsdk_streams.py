@@ -92,7 +92,15 @@ def test_telemetry_subscriptions_deliver_and_a_mission_with_speeds_flies(tmp_pat
         wait_for(lambda: tel.health().is_armable, 40, "armable", poll=0.2)
         action.arm()
         mission.start_mission()
-        wait_for(mission.is_mission_finished, 120, "MAVSDK: mission finished", poll=0.5)
+        try:
+            wait_for(mission.is_mission_finished, 120, "MAVSDK: mission finished", poll=0.5)
+        except TimeoutError:
+            pr, p = mission.mission_progress(), tel.position()
+            raise AssertionError(
+                f"mission not finished: progress {pr.current}/{pr.total}, relative altitude "
+                f"{p.relative_altitude_m:.2f} m, {(p.latitude_deg - home.latitude_deg) / north:.2f}"
+                " of the way north"
+            ) from None
         p = tel.position()
         assert p.relative_altitude_m == pytest.approx(3.0, abs=0.5)
         assert (p.latitude_deg - home.latitude_deg) / north == pytest.approx(1.0, abs=0.2)
