@@ -19,9 +19,14 @@ venv: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
+# The suite in two parts: all that does not time the wall clock on TEST_WORKERS processes
+# (pytest-xdist, one test module per worker at a time: most tests wait on processes, not on
+# the CPU), then the tests marked `serial` (real-time pacing, latency) alone.
+TEST_WORKERS ?= 4
 test: $(STAMP)
 	$(PY) -m ruff check .
-	MAVLINK20=1 $(PY) -m pytest -q
+	MAVLINK20=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not serial"
+	MAVLINK20=1 $(PY) -m pytest -q -m serial
 
 demo: $(STAMP)
 	MAVLINK20=1 $(VENV)/bin/gs demo --out runs/demo

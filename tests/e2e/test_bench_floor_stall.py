@@ -19,7 +19,7 @@ import pytest
 
 from groundstation import bench
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.serial, pytest.mark.e2e]
 
 STALL_S = 0.005
 

@@ -311,6 +311,7 @@ def arm_and_take_off(gcs: Gcs, z: StateSubscriber, alt_m: float, timeout_s: floa
     return wait_for(settled, timeout_s, f"hover at {alt_m} m", poll=0.2)  # type: ignore[return-value]
 
 
+@pytest.mark.serial
 def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
     plant_port, gcs_port, z_port = free_udp_port(), free_udp_port(), free_tcp_port()
     plant = Proc(["simplant", "--link", f"udpin:127.0.0.1:{plant_port}", "--scenario", "hover",

@@ -200,6 +200,7 @@ def test_gs_sitl_ended_by_a_signal_leaves_no_process_and_no_port(tmp_path, sig: 
         assert "autopilot: stopped" in (logs / "autopilot.log").read_text()
 
 
+@pytest.mark.serial
 def test_gs_sitl_speed_factor_1_holds_simulated_time_to_wall_time() -> None:
     # 10 s here (the suite's budget); the 30 s figures at 1x and 5x: docs/timing.md
     from bench.bench_speed_factor import measure

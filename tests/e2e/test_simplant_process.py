@@ -398,6 +398,7 @@ def test_duration_ends_the_run_and_log_is_flushed(start, tmp_path):
     assert float(last["z_m"]) == pytest.approx(10.0, abs=1e-4)
 
 
+@pytest.mark.serial
 def test_realtime_steps_on_the_wall_clock(start):
     plant, peer = start("--ideal", "--realtime", "--duration", "1.0", scenario=AIR_SCENARIO)
     t0 = time.monotonic()
@@ -425,6 +426,7 @@ def test_realtime_steps_on_the_wall_clock(start):
     assert stats["late_steps"] < 250
 
 
+@pytest.mark.serial
 def test_realtime_silent_peer_means_zero_inputs(start):
     plant, peer = start("--ideal", "--realtime", "--duration", "1.0", scenario=AIR_SCENARIO)
     msgs = peer.recv_step()

@@ -14,6 +14,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot import cli, loop
 from tests.conftest import free_udp_port
 
+pytestmark = pytest.mark.serial  # timing on the wall clock: alone (Makefile)
+
 RATE_HZ = 500.0
 PERIOD_S = 1.0 / RATE_HZ
 

@@ -19,7 +19,7 @@ import pytest
 from groundstation.bench import FIGURES
 from tests.support.procs import Proc
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = [pytest.mark.serial, pytest.mark.timeout(150)]
 
 BOUND_US = 50_000.0
 RATE_HZ = 500.0

@@ -366,6 +366,7 @@ def test_reset_restarts_time_and_sets_the_reset_bit(server):
     p.close()
 
 
+@pytest.mark.serial
 def test_realtime_ignores_reordered_controls_and_measures_round_trip(server):
     srv = server(realtime=True, rate_hz=200.0)
     p = Peer(srv.local_address)

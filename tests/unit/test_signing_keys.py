@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from quadsil import signing
@@ -20,8 +18,9 @@ def test_raw_and_hex_keys_load(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("content", "mode", "why"),
-    [(os.urandom(32), 0o640, "group/others"), (b"short", 0o600, "32 bytes"),
+    [(bytes(range(32)), 0o640, "group/others"), (b"short", 0o600, "32 bytes"),
      (b"zz" * 32, 0o600, "32 bytes")],
+    ids=["readable-by-others", "short", "not-hex"],  # stable ids: pytest-xdist workers agree
 )  # fmt: skip
 def test_bad_keys_are_refused_with_the_file_and_the_reason(tmp_path, content, mode, why) -> None:
     p = tmp_path / "k"
