@@ -32,15 +32,17 @@ from dataclasses import dataclass, field
 
 from pymavlink import mavutil
 
-GCS_LISTEN_DEFAULT = "udpin:127.0.0.1:14550"
-VEHICLE_GCS_PORT = 18570  # PX4 SITL: instance i answers ground stations on 18570 + i
+from quadsil import mav, wire
+
+GCS_LISTEN_DEFAULT = f"udpin:127.0.0.1:{wire.GCS_PORT}"
+VEHICLE_GCS_PORT = wire.GCS_BIND_PORT  # PX4 SITL: instance i answers ground stations on 18570 + i
 
 # MAVLink identifiers used here (common.xml)
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
-MAV_COMP_ID_MISSIONPLANNER = 190
-MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_TYPE_GCS = mav.MAV_TYPE_GCS
+MAV_AUTOPILOT_INVALID = mav.MAV_AUTOPILOT_INVALID
+MAV_STATE_ACTIVE = mav.MAV_STATE_ACTIVE
+MAV_COMP_ID_MISSIONPLANNER = mav.MAV_COMP_ID_MISSIONPLANNER
+MAV_COMP_ID_AUTOPILOT1 = mav.MAV_COMP_ID_AUTOPILOT1
 
 MAV_RESULT = {
     0: "ACCEPTED",

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from groundstation import userframe
 from groundstation.plot import Flight, _series, unwrap_deg
-from quadsil import px4modes
+from quadsil import mav, px4modes
 
-MAV_TYPE_GCS = 6
+MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 

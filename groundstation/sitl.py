@@ -50,7 +50,7 @@ class SitlConfig:
     # None = 18570 + sysid - 1
     gcs_bind_port: int | None = None
     api_bind_port: int | None = None  # the autopilot's own API port; None = its default
-    zenoh_port: int = 7447
+    zenoh_port: int = wire.ZENOH_PORT
     controller: str | None = None
     estimator: str | None = None
     log_dir: Path = field(default_factory=lambda: Path("runs/sitl"))
@@ -68,7 +68,7 @@ class SitlConfig:
 
     @property
     def vehicle_gcs_port(self) -> int:
-        return self.gcs_bind_port or 18570 + self.sysid - 1
+        return self.gcs_bind_port or wire.GCS_BIND_PORT + self.sysid - 1
 
     @property
     def zenoh_endpoint(self) -> str:
@@ -88,7 +88,7 @@ class SitlConfig:
             api_port=plus(self.api_port),
             gcs_bind_port=plus(self.gcs_bind_port),
             # the autopilot's API bind defaults to 14580 without --instance: spread it too
-            api_bind_port=(self.api_bind_port or 14580) + i if self.api_port else None,
+            api_bind_port=(self.api_bind_port or wire.API_BIND_PORT) + i if self.api_port else None,
             zenoh_port=self.zenoh_port + i,
             seed=(self.seed or 0) + i,
             log_dir=self.log_dir / str(i),
@@ -206,7 +206,8 @@ class Sitl:
             supervise.Port("tcp", c.zenoh_port, "autopilot zenoh"),
         ]
         if c.api_port is not None:
-            out.append(supervise.Port("udp", c.api_bind_port or 14580, "autopilot API"))
+            api = c.api_bind_port or wire.API_BIND_PORT
+            out.append(supervise.Port("udp", api, "autopilot API"))
         return out
 
     def start(self) -> Sitl:

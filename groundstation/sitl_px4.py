@@ -25,7 +25,7 @@ from pathlib import Path
 
 from groundstation.link import GsError
 from groundstation.sitl import Child, SitlBusy, serve
-from quadsil import supervise
+from quadsil import supervise, wire
 
 REPO_DIR = Path(__file__).resolve().parent.parent
 PARAMS_FILE = REPO_DIR / "px4" / "quad_x.params"
@@ -124,16 +124,16 @@ class Px4SitlConfig:
 
     @property
     def plant_port(self) -> int:
-        return 4560 + self.instance
+        return wire.PLANT_PORT + self.instance
 
     @property
     def api_url(self) -> str:
         """Where a client listens for PX4's API link (it sends to 14540+I)."""
-        return f"udpin:127.0.0.1:{14540 + self.instance}"
+        return f"udpin:127.0.0.1:{wire.API_PORT + self.instance}"
 
     @property
     def gcs_url(self) -> str:
-        return "udpin:127.0.0.1:14550"
+        return f"udpin:127.0.0.1:{wire.GCS_PORT}"
 
     def simplant_args(self) -> list[str]:
         a = ["-m", "simplant", "--px4", "--instance", str(self.instance)]
@@ -185,8 +185,8 @@ class Px4Sitl:
         i = self.cfg.instance
         return [
             supervise.Port("tcp", self.cfg.plant_port, "simplant HIL (PX4's simulator link)"),
-            supervise.Port("udp", 18570 + i, "PX4 GCS link"),
-            supervise.Port("udp", 14580 + i, "PX4 API link"),
+            supervise.Port("udp", wire.GCS_BIND_PORT + i, "PX4 GCS link"),
+            supervise.Port("udp", wire.API_BIND_PORT + i, "PX4 API link"),
         ]
 
     def start(self) -> Px4Sitl:

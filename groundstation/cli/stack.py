@@ -24,11 +24,11 @@ def sitl(
     vehicle: Annotated[str | None, typer.Option(help="simplant vehicle name or TOML")] = None,
     params: Annotated[str | None, typer.Option(help="autopilot parameter TOML")] = None,
     seed: Annotated[int | None, typer.Option(help="noise/gust seed")] = None,
-    plant_port: Annotated[int, typer.Option(help="HIL UDP port")] = 4560,
+    plant_port: Annotated[int, typer.Option(help="HIL UDP port")] = wire.PLANT_PORT,
     gcs_port: Annotated[
         int, typer.Option(help="UDP port the autopilot sends GCS traffic to")
-    ] = 14550,
-    api_port: Annotated[int, typer.Option(help="MAVSDK API port, 0 = none")] = 14540,
+    ] = wire.GCS_PORT,
+    api_port: Annotated[int, typer.Option(help="MAVSDK API port, 0 = none")] = wire.API_PORT,
     vehicle_gcs_port: Annotated[
         int,
         typer.Option(
@@ -36,7 +36,7 @@ def sitl(
             show_default=False,
         ),
     ] = 0,
-    zenoh_port: Annotated[int, typer.Option(help="autopilot's zenoh TCP port")] = 7447,
+    zenoh_port: Annotated[int, typer.Option(help="autopilot's zenoh TCP port")] = wire.ZENOH_PORT,
     log_dir: Annotated[Path, typer.Option(help="child process logs")] = Path("runs/sitl"),
     duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     vehicles: Annotated[

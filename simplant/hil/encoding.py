@@ -19,11 +19,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadsil import frames, hilcodec, wire
+from quadsil import frames, hilcodec, mav, wire
 
 Vec3 = tuple[float, float, float]
 
-G0_MPS2 = 9.80665  # 1 g for the mG fields of HIL_STATE_QUATERNION (milli standard gravity)
+G0_MPS2 = mav.G0_MPS2  # 1 g for the mG fields of HIL_STATE_QUATERNION (standard gravity)
 PLANT_SYSTEM_ID = 1
 PLANT_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1  # 25; receivers must not filter on it
 ODOMETRY_ESTIMATOR_TYPE = mavlink.MAV_ESTIMATOR_TYPE_MOCAP  # ground truth, as a mocap would
