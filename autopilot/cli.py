@@ -1,4 +1,8 @@
-"""`autopilot`: the flight process (plant over HIL, ground stations over MAVLink, zenoh)."""
+"""`autopilot`: the flight process (plant over HIL, ground stations over MAVLink, zenoh).
+
+Over 400 lines: the command line and the wiring of every part (estimator, controller,
+flight logic, links, services, telemetry); the parts themselves live in their modules.
+"""
 
 from __future__ import annotations
 

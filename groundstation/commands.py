@@ -7,6 +7,10 @@ PX4 (and quadsil's autopilot) or ArduPilot; a command a vehicle cannot do raises
 User frame for positions (`goto`, trajectories, waypoints, offboard): X north, Y east in metres
 from home, Z up in metres above home. MAVLink carries local NED (z down) or geodetic
 coordinates; the conversion is `quadsil.frames` (GeoOrigin from HOME_POSITION), nowhere else.
+
+Over 400 lines: one small function per vehicle command gs sends (arm, takeoff, goto, modes,
+trajectories, status), each a few lines; they share the link helpers and the dialect, and
+splitting them would only spread one vocabulary over several files.
 """
 
 from __future__ import annotations

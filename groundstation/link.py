@@ -13,6 +13,9 @@ where the autopilot sends, as QGroundControl does. Only one process can own that
 second `gs` finds it taken and falls back to `udpout:127.0.0.1:18570+i` (PX4 SITL's local GCS
 port of instance i = sysid - 1), sending a HEARTBEAT first so the autopilot learns its address
 and answers it there.
+
+Over 400 lines: the link (connect, identify the vehicle, wait for ACKs with timeouts) and
+the URL checks are one contract that every command depends on.
 """
 
 from __future__ import annotations

@@ -15,6 +15,9 @@ ports and zenoh port + i, sysid + i, seed + i, logs in <log-dir>/<i>/; every aut
 its GCS traffic to the one port (14550), as PX4's instances do. Every plant starts at home
 (the scenario's initial position): each pair is its own simulated world, so the vehicles
 cannot touch; a formation puts them apart with the trajectory's origin (`gs formation`).
+
+Over 400 lines: the single-vehicle stack and the fleet share the configuration, the port
+checks and the serve loop; the PX4 variant lives in sitl_px4.py.
 """
 
 from __future__ import annotations

@@ -4,6 +4,9 @@ Every field has a unit and a default in this one file. The defaults of `VehicleP
 paper's vehicle (`simplant/vehicles/default.toml` says the same); the defaults of `Scenario` are
 the paper's simulation section (`scenarios/paper.toml` says the same; tests check both).
 Loading goes through `quadsil.tomlconfig`, so every error reads 'file: key: problem'.
+
+Over 400 lines: the vehicle and scenario schema with its validation in one place, so every
+key's unit, range and error message is defined once.
 """
 
 from __future__ import annotations

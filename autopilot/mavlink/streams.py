@@ -12,6 +12,9 @@ One table, `STREAMS`, says which messages exist, their default rate (Hz, wall cl
 each is built; MAV_CMD_SET_MESSAGE_INTERVAL and MAV_CMD_REQUEST_MESSAGE work on that table.
 Frames: the snapshot is internal (ENU/FLU); conversion to NED/FRD is done here, via
 quadsil.frames, and nowhere else on this side.
+
+Over 400 lines: one small builder per MAVLink stream (PX4's set, for MAVSDK and QGC), all
+fed from the same Snapshot; the table at the end is the contract.
 """
 
 from __future__ import annotations

@@ -2,6 +2,9 @@
 
 `HilServer` owns the transport, the encoder, the parser, the counters and the CSV log; the
 stepping policy lives in `simplant.hil.lockstep` (default) and `simplant.hil.realtime`.
+
+Over 400 lines: the server's state (plant, transport, encoder, counters, log) is shared by
+the lockstep and real-time drivers (lockstep.py, realtime.py), which stay apart.
 """
 
 from __future__ import annotations
