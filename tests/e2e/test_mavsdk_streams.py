@@ -17,6 +17,7 @@ import pytest
 
 from tests.conftest import free_udp_port
 from tests.e2e.test_differential import quadsil_stack
+from tests.support.mavsdk_home import known_home
 from tests.support.procs import wait_for
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
@@ -74,8 +75,9 @@ def test_telemetry_subscriptions_deliver_and_a_mission_with_speeds_flies(tmp_pat
         for n, h in zip(SUBSCRIPTIONS, handles, strict=True):
             getattr(tel, f"unsubscribe_{n}")(h)
 
-        # MAVSDK's mission example: waypoints with speeds (DO_CHANGE_SPEED items)
-        home = tel.home()
+        # MAVSDK's mission example: waypoints with speeds (DO_CHANGE_SPEED items), around a
+        # known home (NaN until HOME_POSITION has come; the subscriptions may all be there first)
+        home = known_home(tel)
         north = 4.0 / 111_111.0  # 4 m in degrees of latitude
 
         def item(dn: float, speed: float) -> MissionItem:
