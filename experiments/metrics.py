@@ -68,7 +68,7 @@ def flight_metrics(
     """The comparison's figures of merit from plain arrays (any source: the in-process loop,
     a SIL run through the processes, a PX4 log): RMS error over [5, 20] s, max error over
     [10, 20] s, settling into 0.1 m, max tilt, altitude loss (the most the vehicle fell below
-    its reference height beyond the gap it started with, m; a reference stepping up counts),
+    its reference height or its starting height, whichever is lower, m),
     fraction of periods with thrust saturated, diverged (non-finite, error above
     DIVERGED_ERROR_M after 5 s, aborted, or stopped before `duration_s`). Rows of every array
     are the same instants; positions world ENU (z up)."""
@@ -86,8 +86,9 @@ def flight_metrics(
         or bool(stopped_early)
     )
     tilt = tilt_rad(np.asarray(euler_rad, dtype=float)) if euler_rad is not None else None
-    # sinking below the reference, beyond the gap at t = 0 (a start below it is no loss)
-    sink = ref[:, 2] - pos[:, 2] - max(0.0, ref[0, 2] - pos[0, 2]) if t.size else np.zeros(0)
+    # sinking below the reference height or the starting height, whichever is lower: a
+    # start below the reference, or a reference stepping up, is no loss
+    sink = np.minimum(ref[:, 2], pos[0, 2]) - pos[:, 2] if t.size else np.zeros(0)
     return {
         "rms_position_error_m": _rms(err[w_rms]),
         "max_position_error_m": float(np.max(err[w_max])) if np.any(w_max) else math.nan,
