@@ -115,9 +115,17 @@ def admissible(m: dict[str, Any], ref: dict[str, Any] | None = None) -> bool:
     return not BOUNDS.violations(m, ref.get("moment_activity") if ref else None)
 
 
-def make_table(metrics: dict[str, Any], names: tuple[str, ...]) -> str:
+def make_table(
+    metrics: dict[str, Any], names: tuple[str, ...], not_tuned: tuple[str, ...] = ()
+) -> str:
+    """The main table; `not_tuned`: controllers whose search found no admissible gains."""
     lines = ["| metric | " + " | ".join(names) + " | best |", "|---|" + "---|" * (len(names) + 1)]
-    lines.append("| gains | " + " | ".join(TUNED_ON.get(n, "") for n in names) + " | |")
+    gains = [
+        "NO admissible gains found by the tuning: the former ones" if n in not_tuned
+        else TUNED_ON.get(n, "")
+        for n in names
+    ]  # fmt: skip
+    lines.append("| gains | " + " | ".join(gains) + " | |")
     wins: dict[str, str] = {}
     for key, label, scale, fmt, better in ROWS:
         vals = [metrics[n].get(key) for n in names]
@@ -330,6 +338,8 @@ def training_scores(path: Path) -> dict[str, Any]:
     meta = t.get("meta", {})
     return {
         "path": str(path),
+        "not_tuned": [k for k in ("pid", "smc") if k in t and t[k]["best"] is None]
+        + (["ft_tuned"] if "ft" in t and t["ft"]["best"] is None else []),
         "rate_hz": meta.get("rate_hz", 0.0),
         "budget": meta.get("budget_per_controller"),
         "train": out,
@@ -443,7 +453,8 @@ def report(metrics: dict[str, Any], sweep_path: Path | None) -> str:
         f"{b.max_altitude_loss_m:g} m, moment activity <= {b.moment_activity_factor:g}x the "
         "paper-gain ft's on the same scenario, no divergence.\n\n"
     )
-    text += make_table(metrics, CONTROLLERS)
+    tr = extra.get("tuning") or {}
+    text += make_table(metrics, CONTROLLERS, tuple(tr.get("not_tuned", ())))
     if not extra:
         return text
     cell_doc = (
