@@ -96,9 +96,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     # Bind where the traffic goes: a loopback socket cannot send to another host (every send
     # would fail, counted, and the ground station would never hear a HEARTBEAT).
     if args.gcs_bind is None:
-        args.gcs_bind = f"{_bind_host(args.gcs)}:{18570 + i}"
+        args.gcs_bind = f"{_bind_host(args.gcs)}:{wire.GCS_BIND_PORT + i}"
     if args.api_bind is None:
-        args.api_bind = f"{_bind_host(args.api)}:{14580 + i}"
+        args.api_bind = f"{_bind_host(args.api)}:{wire.API_BIND_PORT + i}"
     if args.sysid is None:
         args.sysid = i + 1
     if args.zenoh_listen is None and args.zenoh_config is None and i:
@@ -129,6 +129,10 @@ def main(argv: list[str] | None = None) -> int:
             f"autopilot: --spin-us must be in [0, {wire.SPIN_MAX_US:g}], got {args.spin_us}",
             file=sys.stderr,
         )
+        return 2
+    why = _log_dir_problem(args.log_dir, args.log_rate)
+    if why:
+        print(f"autopilot: {why}", file=sys.stderr)
         return 2
     try:
         ap, telemetry = build(args)
@@ -173,6 +177,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"autopilot: signing {json.dumps(sig)}", flush=True)
         _report_timing(ap, args.timing_json)
     return 0
+
+
+def _log_dir_problem(log_dir: Path | None, rate: float) -> str | None:
+    """Why --log-dir / --log-rate cannot be used (the folder is made if missing), or None."""
+    if log_dir is None:
+        return None
+    if not 1.0 <= rate <= 1000.0:  # NaN fails too
+        return f"--log-rate must be in [1, 1000] samples per second, got {rate}"
+    if log_dir.exists() and not log_dir.is_dir():
+        return f"--log-dir {log_dir}: not a folder"
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        return f"--log-dir {log_dir}: {e.strerror or e}"
+    return None
 
 
 def _schedule(cpu: int | None, priority: int | None) -> None:
@@ -238,6 +257,7 @@ def _report_timing(ap, path: Path | None) -> None:
     if ap.timing is None:
         return
     rep = ap.timing.report()
+    rep["gc"] = ap.gc.report()  # the collector's scheduled passes (quadsil.gcpolicy)
     rep["lockstep"] = ap.lockstep
     rep["counters"] = ap.counters.as_dict()
     line = {k: v for k, v in rep.items() if k != "late_events"}  # the file has them
@@ -326,8 +346,6 @@ def build(args: argparse.Namespace):
     _wire_servers(ap, params, controller.params)
     from autopilot import onboard
 
-    if args.log_dir is not None and not 1.0 <= args.log_rate <= 1000.0:
-        raise ValueError(f"--log-rate must be in [1, 1000] per second, got {args.log_rate}")
     ap.flight_log = onboard.attach(ap, args.log_dir, args.log_rate)
     return ap, telemetry
 

@@ -36,7 +36,7 @@ from autopilot.mavlink.gcs import (
     GcsEndpoint,
 )
 from autopilot.params import AutopilotParams
-from quadsil import frames, px4modes
+from quadsil import frames, mav, px4modes
 
 # MAV_CMD_USER_1 (31010) is quadsil's "fly a library trajectory" (docs/wire-contract.md).
 MAV_CMD_USER_1 = mavlink2.MAV_CMD_USER_1
@@ -60,9 +60,11 @@ class Vehicle(Protocol):
 
     def estimate_ok(self) -> bool: ...
 
-    def estimate_reason(self) -> str:
-        """Why the estimate is not fit to fly ("" when it is): the pre-flight check's text."""
-        ...
+    def estimate_reason(self) -> str: ...
+
+    def time_boot_ms(self) -> int: ...
+
+    def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool: ...
 
     def set_home(self) -> None: ...
 
@@ -111,7 +113,9 @@ def cmd_takeoff(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tupl
     if z > floor + 500.0:
         return MAV_RESULT_DENIED, f"Takeoff denied: altitude {alt_amsl:.1f} m AMSL absurd"
     if z < floor:
-        v.flight.events.append(Event(6, f"Using minimum takeoff altitude: {floor:.2f} m"))
+        v.flight.events.append(
+            Event(mav.SEV_INFO, f"Using minimum takeoff altitude: {floor:.2f} m")
+        )
         z = floor
     return _result(v.flight.takeoff(z))
 
@@ -190,6 +194,8 @@ def cmd_message_interval(
 def cmd_request_message(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
     if not math.isfinite(p[0]):
         return MAV_RESULT_DENIED, f"Request denied: message id {p[0]}"
+    if v.request_from_services(ep, int(p[0])):
+        return MAV_RESULT_ACCEPTED, ""
     if ep.request(int(p[0]), v.snapshot()):
         return MAV_RESULT_ACCEPTED, ""
     return MAV_RESULT_DENIED, f"Request denied: message {int(p[0])} not available"
@@ -288,5 +294,5 @@ class CommandService:
         if result != MAV_RESULT_ACCEPTED:
             self.counters.rejected_commands += 1
             if why:
-                ep.statustext(4, why)
+                ep.statustext(mav.SEV_WARNING, why)
                 print(f"autopilot: {why}", flush=True)  # PX4's console says it too

@@ -45,7 +45,8 @@ from autopilot.mission_glue import MissionGlue
 from autopilot.params import AutopilotParams
 from autopilot.publisher import Publisher, Truth
 from autopilot.types import ControlOutput, Inputs, Reference, VehicleState
-from quadsil import frames, hilcodec
+from quadsil import frames, hilcodec, mav, wire
+from quadsil.gcpolicy import LoopGc
 
 # What we really support (AUTOPILOT_VERSION.capabilities).
 CAPABILITIES = (
@@ -56,12 +57,12 @@ CAPABILITIES = (
     | 16  # PARAM_ENCODE_BYTEWISE (ints carried bytewise in PARAM_VALUE, as PX4)
     | 8192  # MAVLINK2
 )
-HIL_SENSOR_RESET = 1 << 31
+HIL_SENSOR_RESET = wire.HIL_SENSOR_RESET
 # Plant messages the loop itself needs decoded (HEARTBEAT, HIL_SENSOR, HIL_GPS for the GPS
 # streams); each estimator adds its `consumes`; the link skips the rest undecoded.
-PLANT_MESSAGES = frozenset({0, 107, 113})
+PLANT_MESSAGES = frozenset({mav.MSG_HEARTBEAT, mav.MSG_HIL_SENSOR, mav.MSG_HIL_GPS})
 HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
-MAV_TYPE_GCS = 6
+MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
 
@@ -88,6 +89,9 @@ class Autopilot:
     mission: MissionServer | None = None  # attach_mission()
     param_server: ParamServer | None = None  # attach_params()
     last_gcs_heartbeat_wall: float | None = None
+    # Called with the Autopilot after every control tick, after the send (the flight log).
+    after_tick: list[Callable[[Any], None]] = field(default_factory=list)
+    flight_log: Any = None  # autopilot.flightlog.FlightLog, with --log-dir (closed at exit)
     # the parts (built in __post_init__)
     router: GcsRouter = field(init=False)
     commands: CommandService = field(init=False)
@@ -109,13 +113,14 @@ class Autopilot:
     _autostarted: bool = False
     _plant_heard: bool = False
     _next_plant_hb: float = 0.0
+    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
+    gc: LoopGc = field(default_factory=LoopGc)  # the collector out of the control window
+    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
     _stop: bool = False
     _next_housekeeping: float = 0.0
     _health: EstimatorHealth | None = None
     _reference: Reference | None = None
     _last_gps: Any = None
-    _last_imu: Any = None  # the latest ImuMeasurement (HIGHRES_IMU, SCALED_PRESSURE)
-    _full_scale_sent: tuple[float, float] | None = None  # the plant was told this full scale
 
     def __post_init__(self) -> None:
         self.truth = Truth(self.truth_factory)
@@ -173,6 +178,11 @@ class Autopilot:
         return self._u_applied
 
     @property
+    def services(self) -> list:
+        """The self-contained GCS services (FTP, the log protocol): append to add one."""
+        return self.router.services
+
+    @property
     def failsafe(self) -> str | None:
         """The active failsafe, for zenoh `status` (None: none)."""
         return self.monitors.active
@@ -191,6 +201,14 @@ class Autopilot:
         # timeout) instead of sleeping until its next step arrives or the window closes.
         spin_s = self.spin_s if self.lockstep else 0.0
         spin_until = 0.0
+        self.gc.start()  # everything is built: freeze it, collect only after sends from now on
+        try:
+            self._loop(fds, by_fd, endpoint, end, spin_s, spin_until)
+        finally:
+            self.gc.stop()
+
+    def _loop(self, fds: list[int], by_fd: dict, endpoint: dict, end: float | None,
+              spin_s: float, spin_until: float) -> None:  # fmt: skip
         while not self._stop:
             now = time.monotonic()
             if end is not None and now >= end:
@@ -225,7 +243,9 @@ class Autopilot:
             # the full scale first: the plant checks it before its first step
             plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
             self._full_scale_sent = full_scale
-            self.plant.mav.heartbeat_send(2, 12, 0, 0, 3)
+            self.plant.mav.heartbeat_send(
+                mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_STANDBY
+            )
             self._next_plant_hb = now_wall + 0.5
         elif full_scale != self._full_scale_sent:
             plant_codec.send_full_scale(self.plant.mav, self.time_boot_ms(), *full_scale)
@@ -318,6 +338,7 @@ class Autopilot:
             self._after_tick(t, state, out, est_us, t_rx)
         if self.timing is not None:
             self.timing.add("sensor_to_actuator_us", s2a_us)
+        self.gc.after_send()  # the collector's turn, on schedule (quadsil.gcpolicy)
 
     def _on_time_jump(self, usec: int) -> None:
         self.counters.time_jumps += 1
@@ -328,7 +349,9 @@ class Autopilot:
         self._next_tick_s = usec * 1e-6
         if was_flying:
             self.flight.disarm(force=True)
-            self.flight.events.append(Event(2, "Failsafe: plant time jumped, disarmed"))
+            self.flight.events.append(
+                Event(mav.SEV_CRITICAL, "Failsafe: plant time jumped, disarmed")
+            )
 
     def _control_tick(self, t: float) -> tuple[VehicleState, Any]:
         """The control path, before the inputs are sent: estimate, flight logic, controller."""
@@ -391,7 +414,10 @@ class Autopilot:
             self._publisher.tick(
                 t, state, out, self._last_out, health, self.failsafe, self.flight.armed,
                 self.estimator.name, self.controller_name, self._truth_state,
+                self.home.position_m if self.home is not None else None,
             )  # fmt: skip
+        for hook in self.after_tick:
+            hook(self)
 
     def _maybe_autostart(self, est_ok: bool) -> None:
         name = self.params.flight.autostart_trajectory
@@ -404,12 +430,13 @@ class Autopilot:
             name, absolute=True, **self.params.flight.autostart_params
         )
         if not ok:
-            self.flight.events.append(Event(3, f"Autostart failed: {why}"))
+            self.flight.events.append(Event(mav.SEV_ERROR, f"Autostart failed: {why}"))
 
     def _truth_state(self) -> VehicleState | None:
         return self.truth.state(self.plant, self.estimator.origin)
 
     def close(self) -> None:
+        self.router.close()
         if self.telemetry is not None:
             self.telemetry.close()
         for lk in (self.plant, *(g.link for g in self.gcs)):
@@ -456,8 +483,10 @@ class Autopilot:
         return self._health is not None and self._health.valid
 
     def estimate_reason(self) -> str:
-        h = self._health
-        return "no sensor data yet" if h is None else h.reason
+        return self._health.reason if self._health is not None else "no sensor data yet"
+
+    def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool:
+        return self.router.request(ep, msg_id, self.time_boot_ms())
 
     def offboard_alive(self) -> bool:
         return self.setpoints.alive(time.monotonic())

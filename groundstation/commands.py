@@ -15,8 +15,8 @@ import math
 import time
 from dataclasses import dataclass
 
-from groundstation import dialects
-from groundstation.link import GsError, Rejected, UsageError, VehicleLink
+from groundstation import dialects, userframe
+from groundstation.link import GsError, NoVehicle, Rejected, UsageError, VehicleLink
 from quadsil.frames import GeoOrigin
 
 MAV_CMD_NAV_LAND = 21
@@ -200,6 +200,7 @@ class TrajectoryRequest:
 
 
 MAV_RESULT_UNSUPPORTED = 3
+STREAM_SILENCE_S = 5.0  # no heartbeat this long while streaming: the vehicle is gone
 
 
 def start_trajectory(link: VehicleLink, req: TrajectoryRequest):
@@ -275,6 +276,9 @@ def follow_stream(link: VehicleLink, timeout_s: float, on_progress=None) -> floa
             if time.monotonic() > end:
                 raise GsError(f"trajectory not finished within {timeout_s:g} s")
             hb = link.recv("HEARTBEAT", 0.25)
+            silent = time.monotonic() - link.last_wall.get("HEARTBEAT", time.monotonic())
+            if silent > max(STREAM_SILENCE_S, link.timeout_s):
+                raise NoVehicle(f"vehicle silent for {silent:.0f} s: trajectory stopped")
             if hb is not None and not is_armed(hb):
                 raise Rejected("vehicle disarmed during the trajectory")
             if hb is not None and mode_name(hb) != dialects.of(link).setpoint_mode:
@@ -436,13 +440,14 @@ class Status:
     mode: str
     armed: bool
     system_status: int
-    position_neu_m: tuple[float, float, float] | None
+    position_neu_m: tuple[float, float, float] | None  # from home (position_frame)
     velocity_neu_mps: tuple[float, float, float] | None
     attitude_deg: tuple[float, float, float] | None  # roll, pitch, yaw (NED/FRD, as MAVLink)
     landed: str | None
     battery: dict | None
     link: dict
     texts: list[str]
+    position_frame: str = userframe.FROM_HOME
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -459,12 +464,14 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     ext = link.last.get("EXTENDED_SYS_STATE")
     sys_ = link.last.get("SYS_STATUS")
     pos = vel = None
+    hp = link.last.get("HOME_POSITION")
+    if hp is None and lp is not None:
+        hp = link.request_message(MSG_ID_HOME_POSITION, "HOME_POSITION", 0.5)
+    home_ned = None
+    if hp is not None and all(math.isfinite(v) for v in (hp.x, hp.y, hp.z)):
+        home_ned = (hp.x, hp.y, hp.z)
     if lp is not None:
-        hx, hy, hz = (0.0, 0.0, 0.0)
-        hp = link.last.get("HOME_POSITION")  # from home, as every gs position
-        if hp is not None and all(math.isfinite(v) for v in (hp.x, hp.y, hp.z)):
-            hx, hy, hz = hp.x, hp.y, hp.z
-        pos = (lp.x - hx, lp.y - hy, hz - lp.z)
+        pos = userframe.neu_from_ned((lp.x, lp.y, lp.z), home_ned)  # as commands take them
         vel = (lp.vx, lp.vy, -lp.vz)
     attd = None
     if att is not None:
@@ -492,4 +499,5 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
             "bad_frames": link.bad,
         },
         texts=[t for _, _, t in link.texts[-5:]],
+        position_frame=userframe.FROM_HOME if home_ned else userframe.FROM_ORIGIN,
     )

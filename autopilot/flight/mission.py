@@ -26,10 +26,11 @@ from autopilot.params import AutopilotParams
 from autopilot.trajectory.waypoints import Waypoints
 from quadsil import frames
 from quadsil.frames import GeoOrigin, Vec3
+from quadsil.mav import mavlink
 
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 # DO_CHANGE_SPEED (param1 speed type: 0 air, 1 ground, 2 climb, 3 descent; param2 m/s, -1 or
 # NaN: no change), as MAVSDK's mission plugin sends after a waypoint with a speed. A
 # multicopter has no airspeed: 0 and 1 both set the horizontal cruise speed; climb and
@@ -40,30 +41,30 @@ SUPPORTED_COMMANDS = (
 )  # fmt: skip
 MAV_FRAME_MISSION = 2  # DO_* items: no position
 
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-MAV_FRAME_GLOBAL_INT = 5
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL
+MAV_FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+MAV_FRAME_GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+MAV_FRAME_GLOBAL_INT = mavlink.MAV_FRAME_GLOBAL_INT
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 GLOBAL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
 RELATIVE_FRAMES = (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 SUPPORTED_FRAMES = (*GLOBAL_FRAMES, *RELATIVE_FRAMES, MAV_FRAME_LOCAL_NED)
 
 # MAV_MISSION_RESULT
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_ERROR = 1
-MAV_MISSION_UNSUPPORTED_FRAME = 2
-MAV_MISSION_UNSUPPORTED = 3
-MAV_MISSION_NO_SPACE = 4
-MAV_MISSION_INVALID = 5
-MAV_MISSION_INVALID_PARAM1 = 6
-MAV_MISSION_INVALID_PARAM4 = 9
-MAV_MISSION_INVALID_PARAM5_X = 10
-MAV_MISSION_INVALID_PARAM6_Y = 11
-MAV_MISSION_INVALID_PARAM7 = 12
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_DENIED = 14
-MAV_MISSION_OPERATION_CANCELLED = 15
+MAV_MISSION_ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
+MAV_MISSION_ERROR = mavlink.MAV_MISSION_ERROR
+MAV_MISSION_UNSUPPORTED_FRAME = mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+MAV_MISSION_UNSUPPORTED = mavlink.MAV_MISSION_UNSUPPORTED
+MAV_MISSION_NO_SPACE = mavlink.MAV_MISSION_NO_SPACE
+MAV_MISSION_INVALID = mavlink.MAV_MISSION_INVALID
+MAV_MISSION_INVALID_PARAM1 = mavlink.MAV_MISSION_INVALID_PARAM1
+MAV_MISSION_INVALID_PARAM4 = mavlink.MAV_MISSION_INVALID_PARAM4
+MAV_MISSION_INVALID_PARAM5_X = mavlink.MAV_MISSION_INVALID_PARAM5_X
+MAV_MISSION_INVALID_PARAM6_Y = mavlink.MAV_MISSION_INVALID_PARAM6_Y
+MAV_MISSION_INVALID_PARAM7 = mavlink.MAV_MISSION_INVALID_PARAM7
+MAV_MISSION_INVALID_SEQUENCE = mavlink.MAV_MISSION_INVALID_SEQUENCE
+MAV_MISSION_DENIED = mavlink.MAV_MISSION_DENIED
+MAV_MISSION_OPERATION_CANCELLED = mavlink.MAV_MISSION_OPERATION_CANCELLED
 
 DEG_E7 = 1e7
 LOCAL_E4 = 1e4  # MISSION_ITEM_INT local frames: x, y = metres * 1e4
@@ -258,6 +259,9 @@ class MissionPlan:
     # DO_CHANGE_SPEED: the lowest horizontal speed asked for, flown for the whole path (one
     # speed per mission: the path is one smooth trajectory); None: the cruise speed
     speed_mps: float | None = None
+    # (point item, DO_* item after it): the DO item is "reached" with that point (as PX4
+    # reports it as it passes; MAVSDK's is_mission_finished waits for the last item)
+    followers: tuple[tuple[int, int], ...] = ()
 
 
 def plan_mission(
@@ -270,6 +274,9 @@ def plan_mission(
     takeoff_alt = takeoff_seq = land_seq = None
     land_here = False
     speed: float | None = None
+    followers: list[tuple[int, int]] = []
+    last_point: int | None = None
+    pending: list[int] = []  # DO items before any point: reached with the first one
     points: list[Vec3] = []
     seqs: list[int] = []
     for i, it in enumerate(items):
@@ -288,6 +295,11 @@ def plan_mission(
             v = requested_speed_mps(it)
             if v is not None:
                 speed = v if speed is None else min(speed, v)
+            if last_point is None:
+                pending.append(i)
+            else:
+                followers.append((last_point, i))
+            continue
         elif it.command == MAV_CMD_NAV_LAND:
             land_seq = i
             if _here(it):
@@ -298,9 +310,13 @@ def plan_mission(
                 seqs.append(i)
         else:
             raise MissionError(MAV_MISSION_UNSUPPORTED, f"item {i}: command {it.command}")
+        last_point = i
+        followers += [(i, d) for d in pending]
+        pending = []
     return MissionPlan(
-        takeoff_alt, takeoff_seq, tuple(points), tuple(seqs), land_seq, land_here, speed
-    )
+        takeoff_alt, takeoff_seq, tuple(points), tuple(seqs), land_seq, land_here, speed,
+        tuple(followers),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -311,6 +327,7 @@ class MissionTrajectory:
     trajectory: Waypoints
     point_seqs: tuple[int, ...]
     land_seq: int | None
+    followers: tuple[tuple[int, int], ...] = ()  # MissionPlan.followers
 
     @property
     def times_s(self) -> tuple[float, ...]:
@@ -322,6 +339,7 @@ class MissionTrajectory:
         for t, s in zip(self.times_s, self.point_seqs, strict=True):
             if s >= 0 and t0_s < t <= t1_s and s not in out:
                 out.append(s)
+                out += [d for p, d in self.followers if p == s]
         return out
 
 
@@ -372,4 +390,4 @@ def mission_trajectory(
         seqs.append(-1)
     speed, min_seg = mission_speed_mps(params, pts, plan.speed_mps)
     traj = Waypoints(tuple(pts), speed_mps=speed, min_segment_s=min_seg, yaw_rad=yaw_rad)
-    return MissionTrajectory(traj, tuple(seqs), plan.land_seq)
+    return MissionTrajectory(traj, tuple(seqs), plan.land_seq, plan.followers)

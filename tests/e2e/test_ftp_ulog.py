@@ -20,7 +20,8 @@ import pytest
 
 from autopilot.mavlink import ftp
 from tests.conftest import free_udp_port
-from tests.e2e.test_protocol_support import (
+from tests.support.procs import mavutil, wait_for
+from tests.support.protocol import (
     ARMED_FLAG,
     NAV_LAND,
     ON_GROUND,
@@ -28,7 +29,6 @@ from tests.e2e.test_protocol_support import (
     takeoff,
     vehicle,
 )
-from tests.support.procs import mavutil, wait_for
 
 pytestmark = pytest.mark.e2e
 
@@ -107,6 +107,13 @@ def test_mavsdk_ftp_metadata_fuzz_and_ulog_download(tmp_path) -> None:
         assert res == LogFilesResult.SUCCESS, res
         onboard = next(logs.glob("*/*.ulg"))
         assert out.read_bytes() == onboard.read_bytes()
+        # ... and over FTP (/log, PX4's layout): the same bytes
+        remote = f"/log/{onboard.parent.name}/{onboard.name}"
+        got_dir = tmp_path / "ftp"
+        got_dir.mkdir()
+        res, _ = _async(lambda cb: f.download_async(remote, str(got_dir), True, cb), 60)
+        assert res == FtpResult.SUCCESS, res
+        assert (got_dir / onboard.name).read_bytes() == onboard.read_bytes()
         u = pyulog.ULog(str(out))
         assert not u.file_corruption
         vs = u.get_dataset("vehicle_state").data
@@ -130,7 +137,7 @@ def _metadata(cm):
 
 def _fuzz_payload(rng: random.Random) -> bytes:
     if rng.random() < 0.3:
-        return bytes(rng.randrange(256) for _ in range(251))
+        return rng.randbytes(251)
     op = rng.choice([*range(0, 18), 128, 129, 77])
     path = rng.choice([b"/log", b"/../../etc/passwd", b"/etc/extras/parameters.json", b"..",
                        b"@PARAM/param.pck", b"\xff\xfe", b"/" * 200, b""])  # fmt: skip
