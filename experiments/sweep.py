@@ -271,7 +271,7 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
         if log:
             ax.set_yscale("log")
             ax.axhline(1.0, color="r", ls=":", lw=1, label="diverged above 1 m (any t > 5 s)")
-            ax.legend(fontsize=8, loc="upper right")
+            ax.legend(fontsize=8, loc="lower left")
         if key == "max_tilt_deg":
             ax.axhline(45.0, color="r", ls=":", lw=1)
         ax.grid(alpha=0.3)
