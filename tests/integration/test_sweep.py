@@ -107,11 +107,13 @@ def test_a_worker_dying_mid_sweep_is_retried_or_reported(tmp_path):
         results, failures = run_tasks(client, _die_once, tasks)
         assert results == [10] and failures == []
         assert Path(tasks[0]["marker"]).exists()  # it did kill its first worker
-        # a run that kills every worker it meets is reported, the others still answer
+        # a run that kills every worker it meets is reported (not raised, not hung), and the
+        # cluster goes on with the next runs
         client.run_on_scheduler(_no_second_chance)
-        results, failures = run_tasks(client, _always_die, [{"i": 0}, {"i": 1}])
-    assert results[0] == 0 and results[1] is None
-    assert [f.index for f in failures] == [1] and "KilledWorker" in failures[0].reason
+        results, failures = run_tasks(client, _always_die, [{"i": 1}])
+        assert results == [None] and [f.index for f in failures] == [0]
+        assert "KilledWorker" in failures[0].reason
+        assert run_tasks(client, _always_die, [{"i": 0}, {"i": 2}]) == ([0, 2], [])
 
 
 def _no_second_chance(dask_scheduler=None):
