@@ -178,7 +178,7 @@ def make_table(
 
 def _cell(m: dict[str, Any] | None, ref: dict[str, Any] | None = None) -> str:
     if m is None:
-        return "failed"
+        return "n/a (no admissible gains, or not run)"
     if m["diverged"]:
         return f"**diverged** (tilt {_fmt(m['max_tilt_deg'], 1.0, '{:.0f}')} deg)"
     rms = _fmt(m["rms_position_error_m"], 100.0, "{:.2f}")
