@@ -17,8 +17,8 @@ COLORS = {"ft": "tab:blue", "ft_tuned": "tab:purple", "pid": "tab:orange", "smc"
 LABELS = {
     "ft": "finite-time (paper gains)",
     "ft_tuned": "finite-time (tuned)",
-    "pid": "PID (tuned)",
-    "smc": "SMC (tuned)",
+    "pid": "PID (gains.toml [pid])",
+    "smc": "SMC (gains.toml [smc])",
 }
 
 
