@@ -19,14 +19,19 @@ venv: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
-# The suite in two parts: all that does not time the wall clock on TEST_WORKERS processes
-# (pytest-xdist, one test module per worker at a time: most tests wait on processes, not on
-# the CPU), then the tests marked `serial` (real-time pacing, latency) alone.
-TEST_WORKERS ?= 4
+# The suite, one test at a time (CI, `.ci/run`): on 2 cores, pytest-xdist workers load the
+# machine enough to break real-time and peer tests (measured: 18 of 990 failed at -n 4).
+# `make test TEST_WORKERS=4` runs all but the `serial` (wall-clock timing) tests on 4 workers,
+# then those alone: faster on a bigger machine, not trusted on 2 cores.
+TEST_WORKERS ?= 1
 test: $(STAMP)
 	$(PY) -m ruff check .
+ifeq ($(TEST_WORKERS),1)
+	MAVLINK20=1 $(PY) -m pytest -q
+else
 	MAVLINK20=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not serial"
 	MAVLINK20=1 $(PY) -m pytest -q -m serial
+endif
 
 demo: $(STAMP)
 	MAVLINK20=1 $(VENV)/bin/gs demo --out runs/demo

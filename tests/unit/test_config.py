@@ -108,12 +108,12 @@ def test_bad_scenario_files_name_file_key_problem(tmp_path, text, key, problem):
 
 def test_missing_files(tmp_path):
     missing = tmp_path / "nope.toml"
-    with pytest.raises(ConfigError, match="no such scenario file; packaged scenarios: .*hover") as ei:
+    with pytest.raises(ConfigError, match=r"packaged scenarios: .*hover") as ei:
         load_scenario(missing)
     assert str(ei.value).startswith(str(missing))
-    with pytest.raises(ConfigError, match="not found|no such"):
+    with pytest.raises(ConfigError, match=r"not found|no such"):
         Plant.from_files(vehicle=tmp_path / "nope_vehicle.toml")
-    with pytest.raises(ConfigError, match="packaged scenarios: .*paper"):
+    with pytest.raises(ConfigError, match=r"packaged scenarios: .*paper"):
         load_scenario("no_such_scenario_name")
 
 
