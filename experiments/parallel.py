@@ -83,6 +83,18 @@ def open_client(
         cluster.close()
 
 
+def progress_printer(total: int, every: int) -> Callable[[int, Any], None]:
+    """A `run_tasks` progress callback printing "  k/total runs" every `every` and at the end."""
+    done = [0]
+
+    def progress(_i: int, _r: Any) -> None:
+        done[0] += 1
+        if done[0] % every == 0 or done[0] == total:
+            print(f"  {done[0]}/{total} runs", flush=True)
+
+    return progress
+
+
 def run_tasks(
     client: Any,
     fn: Callable[[Any], Any],

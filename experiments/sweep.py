@@ -321,7 +321,7 @@ def run_sweep(
 ) -> dict[str, Any]:
     """The sweep on `client`; writes summary.json, runs.json and boxplots.png into `out`.
     `append`: add cfg.controllers to the sweep already in `out` (same scenarios)."""
-    from experiments.parallel import run_tasks
+    from experiments.parallel import progress_printer, run_tasks
 
     prev: tuple[list[dict], list, list, tuple[str, ...]] = ([], [], [], ())
     if append and out is not None and (out / "summary.json").exists():
@@ -343,14 +343,7 @@ def run_sweep(
         for c in cfg.controllers
     ]
     t0 = time.perf_counter()
-    count = [0]
-
-    def progress(i: int, r: Any) -> None:
-        count[0] += 1
-        if count[0] % 25 == 0 or count[0] == len(tasks):
-            print(f"  {count[0]}/{len(tasks)} runs", flush=True)
-
-    results, failures = run_tasks(client, fn, tasks, progress)
+    results, failures = run_tasks(client, fn, tasks, progress_printer(len(tasks), 25))
     if prev[3]:
         tasks, results = prev[0] + tasks, prev[1] + results
         failures = prev[2] + failures

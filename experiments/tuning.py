@@ -270,7 +270,7 @@ def score(
 
 
 def _evaluate_all(client, cands: dict[str, list[dict[str, float]]], scenarios, extra) -> dict:
-    from experiments.parallel import run_tasks
+    from experiments.parallel import progress_printer, run_tasks
 
     tasks = [
         {"controller": k, "candidate": c, "scenario": s, **extra}
@@ -278,14 +278,7 @@ def _evaluate_all(client, cands: dict[str, list[dict[str, float]]], scenarios, e
         for c in cl
         for s in scenarios
     ]
-    done = [0]
-
-    def progress(i: int, r: Any) -> None:
-        done[0] += 1
-        if done[0] % 20 == 0 or done[0] == len(tasks):
-            print(f"  {done[0]}/{len(tasks)} runs", flush=True)
-
-    results, failures = run_tasks(client, evaluate, tasks, progress)
+    results, failures = run_tasks(client, evaluate, tasks, progress_printer(len(tasks), 20))
     out: dict[str, list[dict[str, Any]]] = {k: [] for k in cands}
     for k, cl in cands.items():
         for c in cl:

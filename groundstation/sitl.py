@@ -215,11 +215,7 @@ class Sitl:
 
     def start(self) -> Sitl:
         """Refuse a held log folder or a taken port (SitlBusy), then start both children."""
-        why = self._lock.acquire()
-        if why is None:
-            why = supervise.refuse_busy(self.ports())
-            if why is not None:
-                self._lock.release()
+        why = self._lock.claim(self.ports())
         if why is not None:
             raise SitlBusy(why)
         try:

@@ -194,11 +194,7 @@ class Px4Sitl:
         before anything starts); then simplant, and PX4 once the plant listens."""
         cfg = self.cfg
         peers = cfg.peers or find_peers()
-        why = self._lock.acquire()
-        if why is None:
-            why = supervise.refuse_busy(self.ports())
-            if why is not None:
-                self._lock.release()
+        why = self._lock.claim(self.ports())
         if why is not None:
             raise SitlBusy(why)
         try:

@@ -222,3 +222,13 @@ class RunLock:
                 os.ftruncate(self._fd, 0)
             os.close(self._fd)  # closing drops the flock
             self._fd = None
+
+    def claim(self, ports: Sequence[Port]) -> str | None:
+        """The folder, then the ports: None when both are ours (the lock held), else why not
+        (and nothing held). What a launcher checks before it starts anything."""
+        why = self.acquire()
+        if why is None:
+            why = refuse_busy(ports)
+            if why is not None:
+                self.release()
+        return why
