@@ -22,6 +22,10 @@ from groundstation import bench
 pytestmark = [pytest.mark.serial, pytest.mark.e2e]
 
 STALL_S = 0.005
+RATE_HZ = 500.0
+# A stall of S seconds makes the next arrival late by between S - one period and S, by its
+# phase against the stream (a stall starting just after a sample costs S - dt): 3-5 ms here.
+SEEN_S = STALL_S - 1.0 / RATE_HZ - 0.0005
 
 
 def _stall(pids: list[int], at: list[float]) -> None:
@@ -31,15 +35,17 @@ def _stall(pids: list[int], at: list[float]) -> None:
     end = time.perf_counter() + STALL_S
     while time.perf_counter() < end:  # a sleep could overshoot on a busy machine
         pass
-    for p in pids:
+    # The probe's receiver shares the autopilot's CPU and priority: continue it first, so
+    # that it does not also wait behind the autopilot's catch-up (which would be ours).
+    for p in reversed(pids):
         os.kill(p, signal.SIGCONT)
 
 
 def _run(targets: tuple[str, ...]) -> tuple[dict, dict]:
-    """A 4 s hover window at 250 Hz with the stall in its middle; (report, the late
+    """A 4 s hover window at 500 Hz with the stall in its middle; (report, the late
     iteration of ours that the stall caused, with its verdict)."""
     at: list[float] = []
-    cfg = bench.BenchConfig(rate_hz=250.0, duration_s=4.0, phases=("hover",),
+    cfg = bench.BenchConfig(rate_hz=RATE_HZ, duration_s=4.0, phases=("hover",),
                             window_hook=lambda pids: _stall([pids[t] for t in targets], at),
                             **bench.recommended_sched())  # fmt: skip
     with tempfile.TemporaryDirectory() as d:
@@ -49,9 +55,10 @@ def _run(targets: tuple[str, ...]) -> tuple[dict, dict]:
     near = [
         ev
         for ev in rep["late_events"]
-        if at[0] <= ev["t_s"] <= at[0] + STALL_S + 0.2 and ev["error_us"] >= 0.8e6 * STALL_S
+        if at[0] <= ev["t_s"] <= at[0] + STALL_S + 0.2 and ev["error_us"] >= 1e6 * SEEN_S
     ]
-    assert near, f"no late iteration of >= 4 ms after the stall: {rep['late_events'][:20]}"
+    late = rep["late_events"]
+    assert near, f"no late iteration of >= {SEEN_S * 1e3:.1f} ms after the stall: {late}"
     return rep, max(near, key=lambda ev: ev["error_us"])
 
 
@@ -59,13 +66,13 @@ def test_a_stall_of_the_autopilot_alone_is_ours() -> None:
     rep, ev = _run(("autopilot",))
     assert ev["verdict"] == "ours", ev
     assert rep["verdicts"]["misses"]["ours"] >= 1
-    assert rep["floor"]["probe_period_error_us"]["n"] > 0.8 * 250 * 4.0 - 1
+    assert rep["floor"]["probe_period_error_us"]["n"] > 0.8 * RATE_HZ * 4.0 - 1
 
 
 def test_the_same_stall_seen_by_the_probe_is_the_machines() -> None:
     rep, ev = _run(("autopilot", "probe_receiver"))
     assert ev["verdict"] == "the machine's", ev
     probe = rep["floor"]["probe_period_error_us"]["max"]
-    assert probe >= 0.8 * STALL_S * 1e6, f"the probe did not see the stall: {probe} us"
+    assert probe >= SEEN_S * 1e6, f"the probe did not see the stall: {probe} us"
     text = bench.text_report(rep)
     assert "verdict period error max" in text and "the machine's floor" in text
