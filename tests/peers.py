@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import subprocess
 import time
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+
+from quadsil import supervise
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,22 +66,6 @@ def require_arducopter() -> Path:
     return d
 
 
-def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
-    """SIGTERM the peer's process group, then SIGKILL after ``timeout_s``."""
-    if proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-    except ProcessLookupError:
-        return
-    try:
-        proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        with suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=5.0)
-
-
 @contextmanager
 def px4(model: str, instance: int, workdir: Path, *, params: Mapping[str, float] | None = None,
         speed_factor: float | None = None, log_name: str = "px4.log") -> Iterator[subprocess.Popen]:
@@ -104,7 +89,7 @@ def px4(model: str, instance: int, workdir: Path, *, params: Mapping[str, float]
     try:
         yield proc
     finally:
-        _stop(proc)
+        supervise.stop(proc)  # TERM to the group, bounded wait, KILL (quadsil.supervise)
         log.close()
 
 
@@ -145,7 +130,7 @@ def arducopter(instance: int, workdir: Path, *, speedup: float = 10.0,
     try:
         yield proc
     finally:
-        _stop(proc)
+        supervise.stop(proc)  # TERM to the group, bounded wait, KILL (quadsil.supervise)
         log.close()
 
 
