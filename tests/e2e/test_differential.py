@@ -266,6 +266,7 @@ def _known_px4_sih_failure(target: Target, body, what: str) -> None:
         raise
 
 
+@all_targets
 def test_arm_takeoff_goto_land_disarm(target: Target) -> None:
     _known_px4_sih_failure(target, lambda: _arm_takeoff_goto_land_disarm(target),
                            "PX4 SIH takeoff/goto/land")  # fmt: skip
