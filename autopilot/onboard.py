@@ -22,10 +22,11 @@ MAV_CMD_REQUEST_MESSAGE = 512
 def attach(ap: Any, log_dir: Path | None = None, log_rate_hz: float = 100.0) -> FlightLog | None:
     """Add the services; with `log_dir`, the flight log on the tick (returned, to close at
     exit)."""
-    services: list[Any] = [FtpService(ap.sysid, log_dir=log_dir)]
+    store = getattr(ap.param_server, "store", None)
+    services: list[Any] = [FtpService(ap.sysid, log_dir=log_dir, params=store)]
     flog = None
     if log_dir is not None:
-        flog = FlightLog(Path(log_dir), log_rate_hz, params=getattr(ap.param_server, "store", None))
+        flog = FlightLog(Path(log_dir), log_rate_hz, params=store)
         services.append(LogServer(Path(log_dir), ap.sysid, busy=lambda: flog.current))
     _attach_router(ap, ap.router, services)
     if flog is not None:

@@ -95,14 +95,22 @@ def split_path(path: str) -> tuple[str, ...]:
 
 @dataclass
 class Tree:
-    """The served file tree: in-memory files (bytes, or a function building them) and disk
-    folders mounted at virtual paths. Nothing else of the host is reachable."""
+    """The served file tree: in-memory files (bytes, or a function building them), files
+    built from a query string, and disk folders mounted at virtual paths. Nothing else of the
+    host is reachable."""
 
     files: dict[tuple[str, ...], bytes | Callable[[], bytes]] = field(default_factory=dict)
     mounts: dict[tuple[str, ...], Path] = field(default_factory=dict)
+    queried: dict[tuple[str, ...], Callable[[str], bytes]] = field(default_factory=dict)
 
     def add_file(self, path: str, content: bytes | Callable[[], bytes]) -> None:
         self.files[split_path(path)] = content
+
+    def add_queried(self, path: str, build: Callable[[str], bytes]) -> None:
+        """A file built when opened as `path` or `path?query` (ArduPilot's @PARAM files):
+        `build(query)` gives its bytes, or ValueError for a query it refuses (FileNotFound).
+        Not listed (ArduPilot does not list its @ files either)."""
+        self.queried[split_path(path)] = build
 
     def mount(self, path: str, folder: Path) -> None:
         self.mounts[split_path(path)] = Path(folder)
@@ -119,6 +127,15 @@ class Tree:
 
     def open(self, parts: tuple[str, ...]) -> tuple[BinaryIO, int]:
         """(readable file, size) of a file; FtpError when it is missing or a folder."""
+        if parts:
+            base, _, query = parts[-1].partition("?")
+            build = self.queried.get((*parts[:-1], base))
+            if build is not None:
+                try:
+                    data = build(query)
+                except ValueError:
+                    raise FtpError(ERR_NOT_FOUND) from None
+                return io.BytesIO(data), len(data)
         content = self.files.get(parts)
         if content is not None:
             data = content() if callable(content) else content
@@ -261,11 +278,15 @@ class FtpServer:
 
     def _open(self, who: Any, req: Payload, now: float) -> bytes:
         self._expire(now)
-        free = [i for i in range(MAX_SESSIONS) if i not in self.sessions]
-        if not free:
+        if len(self.sessions) >= MAX_SESSIONS:
             raise FtpError(ERR_NO_SESSIONS)
         f, size = self.tree.open(split_path(req.path()))
-        sid = free[0]
+        # The session id the client put in its request when free (ArduPilot's way; MAVProxy
+        # 1.8.75 routes each reply to its operation by that id and drops any other), else the
+        # lowest free one (PX4 answers 0; MAVSDK and QGroundControl use what the ACK says).
+        sid = req.session
+        if sid in self.sessions:
+            sid = min(set(range(256)) - set(self.sessions))
         self.sessions[sid] = Session(who, f, size, now)
         return self._ack(req, struct.pack("<I", size), session=sid)
 

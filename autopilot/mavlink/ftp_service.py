@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from autopilot.mavlink import param_pack
 from autopilot.mavlink.ftp import FtpServer, Tree
 from autopilot.mavlink.metadata import ComponentMetadata
 from quadsil import component_info
@@ -33,6 +34,7 @@ class FtpService:
         log_dir: Path | None = None,
         metadata: ComponentMetadata | None = None,
         clock: Callable[[], float] = time.monotonic,
+        params: Any = None,
     ) -> None:
         self.sysid, self.compid = sysid, compid
         self.tree = Tree()
@@ -40,6 +42,8 @@ class FtpService:
         self.metadata.serve(self.tree)
         if log_dir is not None:
             self.tree.mount("log", Path(log_dir))
+        if params is not None:  # a ParamStore: ArduPilot's packed file, for MAVProxy
+            self.tree.add_queried(param_pack.PATH, lambda query: param_pack.build(params, query))
         self.clock = clock
         self._servers: dict[int, tuple[Any, FtpServer]] = {}
         self.ignored = 0

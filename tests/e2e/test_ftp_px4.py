@@ -51,8 +51,11 @@ EXCHANGES = [
 # Where quadsil answers differently on purpose (docs/mavlink.md, "MAVLink FTP"):
 # - writes: PX4 SITL writes into its working folder; quadsil is read-only (FileProtected);
 # - "open twice": PX4 has one session per link (NoSessionsAvailable); quadsil has 4, so a
-#   second client on the link can download meanwhile.
+#   second client on the link can download meanwhile;
+# - "mavproxy param.pck": PX4 has no such file (FileNotFound); quadsil serves ArduPilot's
+#   packed parameter file, so MAVProxy knows every parameter one download after connecting.
 INTENDED = {
+    "mavproxy param.pck": ((ftp.NAK, ftp.ERR_NOT_FOUND), (ftp.ACK, None)),
     "create file": ((ftp.ACK, None), (ftp.NAK, ftp.ERR_PROTECTED)),
     "remove file": ((ftp.ACK, None), (ftp.NAK, ftp.ERR_PROTECTED)),
     "mkdir": ((ftp.ACK, None), (ftp.NAK, ftp.ERR_PROTECTED)),
@@ -104,6 +107,8 @@ class Probe:
             out[name] = (r.opcode, code, r)
             if name == "open metadata" and r.opcode == ftp.ACK:
                 session = r.session
+            elif name == "mavproxy param.pck" and r.opcode == ftp.ACK:
+                self.ask(ftp.TERMINATE, session=r.session)  # quadsil serves it: close again
         return out
 
     def resend_same(self) -> tuple[Payload | None, Payload | None]:

@@ -5,7 +5,8 @@ MAVProxy's own `mode NAME` does not know PX4's names), `arm throttle`, `takeoff 
 
 MAVProxy talks on the API link; our recording ground station on the GCS link checks each
 effect on the vehicle (HEARTBEAT, LOCAL_POSITION_NED, PARAM_VALUE). First of all, soon after
-MAVProxy's "Detected vehicle", `param set MIS_TAKEOFF_ALT 3.5` works (issue 20).
+MAVProxy's "Detected vehicle", `param set MIS_TAKEOFF_ALT 3.5` works (issue 20: MAVProxy
+downloads `@PARAM/param.pck` over MAVLink FTP).
 """
 
 from __future__ import annotations
@@ -77,34 +78,37 @@ def test_mavproxy_mode_arm_takeoff_param_set(tmp_path) -> None:
             detected = time.monotonic()
             mp.wait_output("online system 1", 30)
             try:
-                _param_set_at_once(mp, st, detected, tmp_path / "mav.tlog")
+                _param_set_at_once(mp, st, detected)
                 _drive(mp, st)
             except (AssertionError, TimeoutError) as e:
                 raise AssertionError(f"{e}\n--- MAVProxy ---\n{mp.output[-3000:]}") from e
         finally:
             mp.stop()
         assert v.ap.alive(), v.output()
+    # MAVProxy's log is complete once it has exited
+    assert _set_before_list(tmp_path / "mav.tlog"), "no param.pck download before PARAM_SET"
 
 
-def _param_set_at_once(mp: MavProxy, st: Station, detected: float, tlog: Path) -> None:
-    """Issue 20: MAVProxy asks for `@PARAM/param.pck` over MAVLink FTP first; the autopilot
-    NAKs it at once (FileNotFound, as PX4), so MAVProxy falls back to PARAM_REQUEST_LIST and
-    `param set MIS_TAKEOFF_ALT 3.5` works within ~2 s of "Detected vehicle" on an idle
-    machine; unanswered, MAVProxy retried 10 times and printed "FTP: request timed out"
-    first (~20-30 s). Checked by what cannot depend on the machine's load: MAVProxy's own
-    log holds our NAK (FileNotFound) to its request and it never timed out; the time taken is
+def _param_set_at_once(mp: MavProxy, st: Station, detected: float) -> None:
+    """Issue 20: MAVProxy's `param` module asks for `@PARAM/param.pck?withdefaults=1` over
+    MAVLink FTP on its first 1 s tick; the autopilot serves it (ArduPilot's packed file), so
+    MAVProxy knows every parameter one download later and `param set MIS_TAKEOFF_ALT 3.5`
+    works ~1 s after "Detected vehicle" (a NAK, as PX4 answers, made it wait a 2nd tick for
+    PARAM_REQUEST_LIST and the stream: 1.7-3 s). Checked by what cannot depend on the load:
+    MAVProxy says it received them over FTP, and its log (read once it has exited) holds the
+    download before its PARAM_SET and no PARAM_REQUEST_LIST before it; the time taken is
     printed, bounded generously (a loaded machine slows MAVProxy itself)."""
     done = None
     while time.monotonic() - detected < 60.0:
         mp.send("param set MIS_TAKEOFF_ALT 3.5")
-        time.sleep(1.0)
+        time.sleep(0.1)
         if st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(3.5):
             done = time.monotonic() - detected
             break
     assert done is not None, "param set MIS_TAKEOFF_ALT did not work within 60 s"
-    print(f"MAVProxy: param set worked {done:.1f} s after 'Detected vehicle'")
-    assert "FTP: request timed out" not in mp.output, mp.output[-2000:]
-    assert _param_pck_nak(tlog), "no NAK FileNotFound to @PARAM/param.pck in MAVProxy's log"
+    print(f"MAVProxy: param set worked {done:.2f} s after 'Detected vehicle'")
+    assert re.search(r"Received \d+ parameters \(ftp\)", mp.output), mp.output[-2000:]
+    assert done < 10.0, f"param set took {done:.1f} s"
     mp.send("param set MIS_TAKEOFF_ALT 2.5")  # back to the default the flight below expects
     wait_for(
         lambda: st.param_read("MIS_TAKEOFF_ALT").param_value == pytest.approx(2.5),
@@ -114,19 +118,26 @@ def _param_set_at_once(mp: MavProxy, st: Station, detected: float, tlog: Path) -
     )
 
 
-def _param_pck_nak(tlog: Path) -> bool:
-    """MAVProxy's telemetry log has its OpenFileRO of @PARAM/param.pck answered by a NAK
-    FileNotFound (seq + 1, req_opcode OpenFileRO)."""
+def _set_before_list(tlog: Path) -> bool:
+    """MAVProxy's telemetry log: its OpenFileRO of @PARAM/param.pck was ACKed (with the
+    file's size), and its first PARAM_SET came before any PARAM_REQUEST_LIST of its own."""
     from quadsil import ftp_wire
 
     log = mavutil.mavlink_connection(str(tlog))
     asked: set[int] = set()
-    while (m := log.recv_match(type="FILE_TRANSFER_PROTOCOL")) is not None:
+    acked = False
+    while (
+        m := log.recv_match(type=["FILE_TRANSFER_PROTOCOL", "PARAM_SET", "PARAM_REQUEST_LIST"])
+    ) is not None:
+        if m.get_type() == "PARAM_SET":
+            return acked
+        if m.get_type() == "PARAM_REQUEST_LIST":
+            return False
         p = ftp_wire.Payload.parse(bytes(m.payload))
         if p.opcode == ftp_wire.OPEN_RO and p.path().startswith("@PARAM/param.pck"):
             asked.add((p.seq + 1) & 0xFFFF)
-        elif p.opcode == ftp_wire.NAK and p.req_opcode == ftp_wire.OPEN_RO and p.seq in asked:
-            return p.data[0] == ftp_wire.ERR_NOT_FOUND
+        elif p.opcode == ftp_wire.ACK and p.req_opcode == ftp_wire.OPEN_RO and p.seq in asked:
+            acked = True
     return False
 
 
@@ -151,7 +162,7 @@ def _drive(mp: MavProxy, st: Station) -> None:
     st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == IN_AIR, 30, c)
     st.wait("LOCAL_POSITION_NED", lambda m: abs(m.z - (home.z - 2.5)) < 0.1, 30, c)
 
-    # MAVProxy tried MAVLink FTP first (NAKed), then PARAM_REQUEST_LIST.
+    # MAVProxy got its parameters over MAVLink FTP (param.pck).
     wait_for(lambda: re.search(r"Received \d+ parameters", mp.output), 30, "MAVProxy params")
     old = st.param_read("FT_K1_X").param_value
     assert old != pytest.approx(2.5)

@@ -225,6 +225,19 @@ def test_sessions_are_per_requester_and_limited(server) -> None:
     assert open_ro(server, path, seq=30, who=OTHER).opcode == ftp.ACK
 
 
+def test_session_id_is_the_clients_when_free(server) -> None:
+    """MAVProxy 1.8.75 picks a session id per operation and routes replies by it (an ACK on
+    another id is dropped and its open times out); PX4-style clients send 0 and use what the
+    ACK says."""
+    path = "/etc/extras/parameters.json"
+    a = one(server, req(ftp.OPEN_RO, 1, path=path, session=217))
+    assert a.opcode == ftp.ACK and a.session == 217
+    b = one(server, req(ftp.OPEN_RO, 2, path=path, session=217))  # in use: another id
+    assert b.opcode == ftp.ACK and b.session not in (217,) and b.session in server.sessions
+    r = one(server, req(ftp.READ, 3, session=217, size=10, data=b""))
+    assert r.opcode == ftp.ACK and r.session == 217
+
+
 def test_resent_request_gets_the_same_reply_without_running_twice(server) -> None:
     raw = req(ftp.OPEN_RO, 5, path="/etc/extras/parameters.json")
     a = server.handle(WHO, raw)
