@@ -57,7 +57,15 @@ class SitlConfig:
     controller: str | None = None
     estimator: str | None = None
     log_dir: Path = field(default_factory=lambda: Path("runs/sitl"))
+    # the autopilot's ULog of every armed flight in <log_dir>/log (PX4 SITL's log/ folder),
+    # served over FTP and LOG_REQUEST_* (gs log list/download); `gs sitl` turns it on, a
+    # config built by a test or a benchmark does not pay for it unless it asks
+    flight_log: bool = False
     python: str = sys.executable
+
+    @property
+    def flight_log_dir(self) -> Path | None:
+        return self.log_dir / "log" if self.flight_log else None
 
     @property
     def mode_text(self) -> str:
@@ -136,6 +144,8 @@ class SitlConfig:
             a += ["--controller", self.controller]
         if self.estimator:
             a += ["--estimator", self.estimator]
+        if self.flight_log_dir is not None and "--log-dir" in flags:
+            a += ["--log-dir", str(self.flight_log_dir)]
         return a
 
 
@@ -270,6 +280,8 @@ class Sitl:
         if c.api_port is not None:
             out["api (MAVSDK)"] = f"udpin:127.0.0.1:{c.api_port}"
         out["logs"] = str(c.log_dir)
+        if c.flight_log_dir is not None:
+            out["flight logs (gs log list)"] = str(c.flight_log_dir)
         return out
 
 

@@ -38,6 +38,13 @@ def sitl(
     ] = 0,
     zenoh_port: Annotated[int, typer.Option(help="autopilot's zenoh TCP port")] = wire.ZENOH_PORT,
     log_dir: Annotated[Path, typer.Option(help="child process logs")] = Path("runs/sitl"),
+    flight_log: Annotated[
+        bool,
+        typer.Option(
+            help="the autopilot writes a ULog of every armed flight to LOG_DIR/log (as PX4 "
+            "SITL), served to gs log list/download"
+        ),
+    ] = True,
     duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
     vehicles: Annotated[
         int,
@@ -94,6 +101,7 @@ def sitl(
         gcs_bind_port=vehicle_gcs_port or None,
         zenoh_port=zenoh_port,
         log_dir=log_dir,
+        flight_log=flight_log,
     )
     try:
         if vehicles > 1:

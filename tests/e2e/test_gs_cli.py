@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -56,6 +57,7 @@ class Stack:
             api_bind_port=free_udp_port(),
             zenoh_port=free_tcp_port(),
             log_dir=tmp / "logs",
+            flight_log=True,  # as `gs sitl` (its default): a ULog of the flight below
         )
         self.sitl = Sitl(self.cfg).start()
         self.link = self.cfg.gcs_listen_url
@@ -260,6 +262,20 @@ def test_hold_then_land(stack) -> None:
     assert r.returncode == 0, r.stderr
     stack.wait(lambda: stack.get("status").get("armed") is False, 5, "disarmed on zenoh")
     assert stack.truth_enu()[2] < 0.15
+
+
+def test_flight_log_listed(stack) -> None:
+    """Issue 17: the stack's autopilot logged the flight above (a ULog in LOG_DIR/log, as PX4
+    SITL's log/, that pyulog reads), and `gs log list` finds it over LOG_REQUEST_LIST with its
+    size (the download itself is tests/unit/test_gs_logs.py's: megabytes over LOG_DATA)."""
+    from pyulog import ULog
+
+    ulgs = list((stack.cfg.log_dir / "log").rglob("*.ulg"))
+    assert len(ulgs) == 1, ulgs
+    assert "vehicle_state" in {d.name for d in ULog(str(ulgs[0])).data_list}
+    r = gs("log", "list", link=stack.link)
+    assert r.returncode == 0, r.stderr
+    assert re.search(rf"│ 0 +│ {ulgs[0].stat().st_size} +│", r.stdout), r.stdout
 
 
 def test_usage_errors_exit_2(tmp_path) -> None:

@@ -167,3 +167,24 @@ def test_status_position_is_from_home_not_from_the_local_origin() -> None:
         link.close()
     assert s.position_frame == "N E U from home"
     assert s.position_neu_m == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+
+
+def test_gs_sitl_passes_the_flight_log_folder(monkeypatch, tmp_path) -> None:
+    """Issue 17: `gs sitl` has the autopilot write its ULogs to LOG_DIR/log (PX4 SITL's
+    log/), where `gs log list/download` finds them; --no-flight-log leaves them out."""
+    import groundstation.sitl as sitl
+
+    seen = []
+    monkeypatch.setattr(sitl, "run_sitl", lambda cfg, *a: seen.append(cfg))
+    for extra in ([], ["--no-flight-log"]):
+        r = CliRunner().invoke(app, ["sitl", "--log-dir", str(tmp_path), *extra])
+        assert r.exit_code == 0, r.output
+    on, off = seen
+    assert on.flight_log and not off.flight_log
+
+    def log_dir(cfg) -> str | None:
+        a = cfg.autopilot_args()
+        return a[a.index("--log-dir") + 1] if "--log-dir" in a else None
+
+    assert log_dir(on) == str(tmp_path / "log") and log_dir(off) is None
+    assert log_dir(on.instance(1)) == str(tmp_path / "1" / "log")  # a fleet's vehicle 1
