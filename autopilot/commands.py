@@ -140,6 +140,8 @@ def cmd_set_mode(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tup
         return MAV_RESULT_DENIED, f"Mode denied: unknown mode {p[1]:g}/{p[2]:g}"
     if mode.name == "AUTO.RTL":
         return cmd_rtl(v, ep, p, frame)
+    if mode.name == "AUTO.MISSION" and (done := _nothing_to_fly(v, ep)) is not None:
+        return done
     return _result(
         v.flight.set_mode(mode.name, offboard_ready=v.offboard_alive(), mission=v.mission_factory())
     )
@@ -207,7 +209,26 @@ def cmd_capabilities(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) ->
 
 
 def cmd_mission_start(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:
+    if (done := _nothing_to_fly(v, ep)) is not None:
+        return done
     return _result(v.flight.set_mode("AUTO.MISSION", mission=v.mission_factory()))
+
+
+def _nothing_to_fly(v: Vehicle, ep: GcsEndpoint) -> tuple[int, str] | None:
+    """A mission without a position item (only DO_CHANGE_SPEED...): PX4 accepts its start and
+    finishes it at once, "Mission finished, landed" (on the ground: no takeoff) or "...,
+    loitering" (holding where it is); so do we. None: not such a mission (or disarmed: the
+    ordinary start says why)."""
+    m = v.mission_factory()
+    if m is None or getattr(m, "has_position", True) or not v.flight.armed:
+        return None
+    if v.flight.landed_state == LANDED_ON_GROUND:
+        ep.statustext(mav.SEV_INFO, "Mission finished, landed")
+        return MAV_RESULT_ACCEPTED, ""
+    ok, why = v.flight.set_mode("AUTO.LOITER")
+    if ok:
+        ep.statustext(mav.SEV_INFO, "Mission finished, loitering")
+    return _result((ok, why))
 
 
 def cmd_trajectory(v: Vehicle, ep: GcsEndpoint, p: list[float], frame: int) -> tuple[int, str]:

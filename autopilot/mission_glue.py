@@ -30,6 +30,20 @@ from quadsil.frames import Vec3
 MISSION_MODES = ("AUTO.MISSION", "AUTO.LOITER", "AUTO.LAND")  # the mission's own, and its end
 
 
+@dataclass(frozen=True)
+class MissionStart:
+    """What `MissionGlue.factory` gives FlightLogic.set_mode: call it to build the trajectory.
+    `has_position` False: the plan has no position item (takeoff, waypoint or land), only DO_*
+    items such as DO_CHANGE_SPEED: there is nothing to fly (autopilot.commands finishes such
+    a mission at once, as PX4 does)."""
+
+    build: Callable[[], tuple[Any, bool]]
+    has_position: bool = True
+
+    def __call__(self) -> tuple[Any, bool]:
+        return self.build()
+
+
 @dataclass
 class Passed:
     seq: int
@@ -98,13 +112,16 @@ class MissionGlue:
     _t_traj: float = 0.0
     _landed: bool = False
 
-    def factory(self) -> Callable[[], tuple[Any, bool]] | None:
+    def factory(self) -> MissionStart | None:
         """For FlightLogic.set_mode("AUTO.MISSION"): builds the uploaded mission's trajectory
         from where the reference is now (None: no mission uploaded)."""
         ms = self.server
         if ms.plan is None or not ms.count:
             return None
         plan = ms.plan
+        has_position = (
+            plan.takeoff_seq is not None or bool(plan.points_enu) or plan.land_seq is not None
+        )
 
         def build() -> tuple[Any, bool]:
             ref = self.reference()
@@ -115,7 +132,7 @@ class MissionGlue:
             ms.set_current(0, self.endpoints)  # a command's answer: not in the control path
             return run.trajectory, run.land_seq is not None
 
-        return build
+        return MissionStart(build, has_position)
 
     # --- called by the flight logic inside the tick (no I/O) --------------------------------
     def on_progress(self, t_traj_s: float) -> None:

@@ -22,6 +22,7 @@ from tests.support.protocol import (
     CUSTOM_MODE_FLAG,
     DENIED,
     DO_SET_MODE,
+    MISSION_START,
     NAV_LAND,
     NAV_TAKEOFF,
     NAV_WAYPOINT,
@@ -45,6 +46,7 @@ CAP_SET_POSITION_TARGET_GLOBAL_INT, CAP_TERRAIN, CAP_FTP, CAP_MAVLINK2 = 256, 51
 MSG_AUTOPILOT_VERSION, MSG_LOCAL_POSITION_NED, MSG_HEARTBEAT = 148, 32, 0
 MAV_CMD_USER_2 = 31011
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
+DO_CHANGE_SPEED = 178
 
 
 @pytest.fixture(scope="module")
@@ -245,8 +247,9 @@ def test_good_gain_set_and_read_back(st: Station) -> None:
         st.param_set("FT_K1_X", old)
 
 
-def _upload(st: Station, items: list[tuple[int, int, float, float, float]]):
-    """Mission upload (MISSION_COUNT / REQUEST_INT / ITEM_INT); returns the MISSION_ACK."""
+def _upload(st: Station, items: list[tuple]):
+    """Mission upload (MISSION_COUNT / REQUEST_INT / ITEM_INT) of (frame, command, lat, lon,
+    alt[, (param1..4)]) items; returns the MISSION_ACK."""
     c = st.cursor()
     st.mav.mission_count_send(st.target, 1, len(items), 0)
     end = time.monotonic() + 10
@@ -259,9 +262,10 @@ def _upload(st: Station, items: list[tuple[int, int, float, float, float]]):
             if m.get_type() == "MISSION_ACK":
                 return m
             seq = m.seq
-            frame, cmd, lat, lon, alt = items[seq]
+            frame, cmd, lat, lon, alt, *more = items[seq]
+            p1, p2, p3, p4 = more[0] if more else (0, 0, 0, math.nan)
             st.mav.mission_item_int_send(
-                st.target, 1, seq, frame, cmd, int(seq == 0), 1, 0, 0, 0, math.nan,
+                st.target, 1, seq, frame, cmd, int(seq == 0), 1, p1, p2, p3, p4,
                 round(lat * 1e7), round(lon * 1e7), alt, 0,
             )  # fmt: skip
         time.sleep(0.02)
@@ -285,3 +289,29 @@ def test_mission_with_out_of_range_item_refused(st: Station) -> None:
     st.wait_text("latitude", c, timeout=3.0)
     # Nothing was stored: AUTO.MISSION is refused for want of a mission.
     _denied_with_text(st, "mission", lambda: st.set_mode(4, 4))
+
+
+def test_mission_without_a_position_item_finishes_at_once(st: Station) -> None:
+    """Issue 17: a mission of only DO_CHANGE_SPEED (1: ground speed, 3 m/s) is accepted, and
+    started armed on the ground it is over at once, as PX4 SITL answers the same mission
+    (ACCEPTED, "Mission finished, landed"): no takeoff, the vehicle stays landed in its mode
+    (it used to report TAKEOFF, and stay armed in it, at ground level)."""
+    ack = _upload(st, [(2, DO_CHANGE_SPEED, 0.0, 0.0, 0.0, (1, 3, -1, 0))])
+    assert ack.type == ACCEPTED, ack
+    st.arm_when_ready()
+    try:
+        for start in (lambda: st.command(MISSION_START, 0, 0), lambda: st.set_mode(4, 4)):
+            c = st.cursor()
+            assert start().result == ACCEPTED
+            st.wait_text("Mission finished, landed", c, 5)
+            # the next few landed-state reports (simulated time goes on): still on the ground
+            for _ in range(3):
+                m = st.wait("EXTENDED_SYS_STATE", lambda m: True, 5, st.cursor())
+                assert m.landed_state == ON_GROUND, m
+            assert not any("Mission started" in m.text for m in st.since(c, "STATUSTEXT"))
+            assert st.heartbeat_now().custom_mode == px4modes.lookup("AUTO.LOITER").custom_mode
+    finally:
+        assert st.command(ARM_DISARM, 0).result == ACCEPTED
+        c = st.cursor()
+        st.mav.mission_clear_all_send(st.target, 1, 0)  # the module's next tests: no mission
+        st.wait("MISSION_ACK", lambda m: m.type == ACCEPTED, 5, c)

@@ -99,3 +99,13 @@ def test_nav_acc_rad_is_read_at_each_tick():
     g.on_progress(t0)
     g.after_tick((0.0, 0.0, 1.6), "AUTO.MISSION")
     assert ("reached", 0) in srv.sent
+
+
+def test_a_plan_of_only_do_items_has_no_position():
+    """Only DO_CHANGE_SPEED: nothing to fly (autopilot.commands finishes it at once, as PX4)."""
+    g, srv, _ = glue()
+    assert g.factory().has_position
+    srv.plan = MissionPlan(None, None, (), (), None, speed_mps=3.0)
+    assert not g.factory().has_position
+    srv.plan = MissionPlan(None, None, (), (), 0, land_here=True)  # NAV_LAND here: a position
+    assert g.factory().has_position
