@@ -109,3 +109,43 @@ def test_a_plan_of_only_do_items_has_no_position():
     assert not g.factory().has_position
     srv.plan = MissionPlan(None, None, (), (), 0, land_here=True)  # NAV_LAND here: a position
     assert g.factory().has_position
+
+
+class _Flight:
+    def __init__(self, armed: bool, landed_state: int) -> None:
+        self.armed, self.landed_state, self.modes = armed, landed_state, []
+
+    def set_mode(self, name, **kw):
+        self.modes.append(name)
+        return True, ""
+
+
+class _Ep:
+    def __init__(self) -> None:
+        self.texts: list[str] = []
+
+    def statustext(self, severity, text) -> None:
+        self.texts.append(text)
+
+
+def test_starting_a_mission_with_nothing_to_fly_finishes_it():
+    """autopilot.commands: on the ground "Mission finished, landed" and no mode change (no
+    takeoff); in the air "Mission finished, loitering" and AUTO.LOITER (PX4's words)."""
+    from types import SimpleNamespace
+
+    from autopilot import commands
+    from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND
+    from autopilot.mission_glue import MissionStart
+
+    def start(flight, has_position=False):
+        v = SimpleNamespace(flight=flight, mission_factory=lambda: MissionStart(
+            lambda: (None, False), has_position))  # fmt: skip
+        ep = _Ep()
+        return commands.cmd_mission_start(v, ep, [0.0] * 7, -1), ep.texts, flight.modes
+
+    assert start(_Flight(True, LANDED_ON_GROUND)) == ((0, ""), ["Mission finished, landed"], [])
+    assert start(_Flight(True, LANDED_IN_AIR)) == (
+        (0, ""), ["Mission finished, loitering"], ["AUTO.LOITER"])  # fmt: skip
+    # disarmed, or a mission with a position: the ordinary start (the flight logic decides)
+    assert start(_Flight(False, LANDED_ON_GROUND))[2] == ["AUTO.MISSION"]
+    assert start(_Flight(True, LANDED_ON_GROUND), has_position=True)[2] == ["AUTO.MISSION"]
