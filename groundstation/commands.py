@@ -459,17 +459,24 @@ class Status:
 
 def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     """Wait for a heartbeat, listen a moment, then summarise what the vehicle told us."""
-    hb = link.wait_heartbeat()
+    link.wait_heartbeat()
     t0, n0 = time.monotonic(), link.received
     link.drain(listen_s)
-    hb = link.last.get("HEARTBEAT", hb)
+    return summarise(link, time.monotonic() - t0, link.received - n0)
+
+
+def summarise(link: VehicleLink, window_s: float, received: int, ask_home: bool = True) -> Status:
+    """The Status from the messages the link has cached (`received` of them in the last
+    `window_s`, for the rate); `ask_home`: ask for HOME_POSITION if none came (up to 0.5 s),
+    else positions stay from the local origin until one comes (`gs watch` asks once)."""
+    hb = link.last["HEARTBEAT"]
     lp = link.last.get("LOCAL_POSITION_NED")
     att = link.last.get("ATTITUDE")
     ext = link.last.get("EXTENDED_SYS_STATE")
     sys_ = link.last.get("SYS_STATUS")
     pos = vel = None
     hp = link.last.get("HOME_POSITION")
-    if hp is None and lp is not None:
+    if hp is None and lp is not None and ask_home:
         hp = link.request_message(MSG_ID_HOME_POSITION, "HOME_POSITION", 0.5)
     home_ned = None
     if hp is not None and all(math.isfinite(v) for v in (hp.x, hp.y, hp.z)):
@@ -481,7 +488,7 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
     if att is not None:
         attd = tuple(math.degrees(a) for a in (att.roll, att.pitch, att.yaw))
     batt = None if sys_ is None else sys_health(sys_)
-    dt = max(1e-3, time.monotonic() - t0)
+    dt = max(1e-3, window_s)
     loss = getattr(link.conn, "mav_loss", 0)
     count = getattr(link.conn, "mav_count", 0)
     d = dialects.DIALECTS.get(hb.autopilot)
@@ -498,7 +505,7 @@ def status(link: VehicleLink, listen_s: float = 1.5) -> Status:
         battery=batt,
         link={
             "url": link.url,
-            "messages_per_s": round((link.received - n0) / dt, 1),
+            "messages_per_s": round(received / dt, 1),
             "loss_pct": round(100.0 * loss / max(1, loss + count), 2),
             "bad_frames": link.bad,
         },

@@ -18,7 +18,7 @@ from rich.table import Table
 from rich.text import Text
 
 from groundstation import userframe
-from groundstation.link import GsError, VehicleLink
+from groundstation.link import GsError, NoVehicle, VehicleLink
 from groundstation.record import Recorder, TelemetrySubscriber
 from quadsil import frames, wire
 
@@ -276,6 +276,13 @@ def watch_endpoints(opts, vehicles: int) -> list[str]:
     return [f"{host}:{int(port) + i}" for i in range(vehicles)]
 
 
+# `gs watch` without a source: zenoh this long (or --timeout if shorter), then MAVLink. The
+# autopilot's queryable answers at once and `status` comes at 2 Hz: 2 s of silence is no
+# quadsil autopilot (PX4, ArduPilot), and a quadsil watch never opens a MAVLink link.
+ZENOH_FIRST_S = 2.0
+SOURCES = ("auto", "zenoh", "mavlink")
+
+
 def run_watch(
     opts,
     duration_s: float | None,
@@ -283,11 +290,18 @@ def run_watch(
     console: Console,
     all_vehicles: bool = False,
     vehicles: int = 1,
+    source: str = "zenoh",
 ) -> int:
-    """Refresh at `hz` until duration_s or Ctrl-C. Returns the number of samples seen.
-    all_vehicles: every sysid heard (else only opts.sysid)."""
+    """Refresh at `hz` until duration_s or Ctrl-C. Returns the number of samples (zenoh) or
+    messages (MAVLink) seen. all_vehicles: every sysid heard (else only opts.sysid).
+    source: "zenoh" (quadsil's telemetry), "mavlink" (the standard messages, on opts' link:
+    groundstation.watch_mavlink), "auto" (zenoh, else MAVLink after ZENOH_FIRST_S)."""
+    if source == "mavlink":
+        return _mavlink_view(opts, duration_s, hz, console)
     which = "*" if all_vehicles else str(opts.sysid)
-    sub = _subscriber(opts, sysid=which, connect=watch_endpoints(opts, vehicles))
+    sub: TelemetrySubscriber | None = _subscriber(
+        opts, sysid=which, connect=watch_endpoints(opts, vehicles)
+    )
     latest: Latest = {}
     seen: dict[int, float] = {}  # sysid -> wall time of its last sample
     counts: dict[int, dict[str, int]] = {}
@@ -307,7 +321,9 @@ def run_watch(
         end = math.inf if duration_s is None else t0 + duration_s
         # One deadline for the first sample (the query and the wait after it), so the
         # message below states the wait that really happened.
-        first_by = min(end, t0 + opts.timeout)
+        first_by = min(
+            end, t0 + (min(opts.timeout, ZENOH_FIRST_S) if source == "auto" else opts.timeout)
+        )
         # Whatever exists already (the autopilot's queryable), so the first screen is full.
         with contextlib.suppress(Exception):
             for key, doc in sub.query(f"{wire.ZENOH_PREFIX}/{which}/*", min(1.0, opts.timeout)):
@@ -318,10 +334,16 @@ def run_watch(
                 put(*item)
         if not latest:
             who = "any vehicle" if all_vehicles else f"sysid {opts.sysid}"
-            raise GsError(
-                f"no telemetry on zenoh for {who} within {time.monotonic() - t0:.1f} s "
-                "(autopilot running? --zenoh-connect?)"
-            )
+            why = f"no telemetry on zenoh for {who} within {time.monotonic() - t0:.1f} s"
+            if source != "auto":
+                raise GsError(f"{why} (autopilot running? --zenoh-connect?)")
+            sub.close()
+            sub = None
+            rest = None if duration_s is None else max(0.0, end - time.monotonic())
+            try:
+                return _mavlink_view(opts, rest, hz, console, why)
+            except NoVehicle as e:
+                raise GsError(f"{why}, and {e}") from None
         with (
             sigterm_as_interrupt(),
             contextlib.suppress(KeyboardInterrupt),
@@ -347,5 +369,18 @@ def run_watch(
                 ages = age_out(latest, seen, now)
                 live.update(render_any(latest, rates, ages))
     finally:
-        sub.close()
+        if sub is not None:
+            sub.close()
     return total
+
+
+def _mavlink_view(opts, duration_s: float | None, hz: float, console, why: str = "") -> int:
+    from groundstation.watch_mavlink import run_watch_mavlink
+
+    lk = opts.open()  # NoVehicle without a heartbeat within --timeout
+    try:
+        if why:
+            console.print(f"{why}: the MAVLink view of {lk.url}")
+        return run_watch_mavlink(lk, duration_s, hz, console)
+    finally:
+        lk.close()

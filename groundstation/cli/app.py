@@ -59,7 +59,11 @@ class Opts:
 
     def open(self) -> VehicleLink:
         lk = VehicleLink(self.link, self.sysid, self.timeout, signing_key=self.signing_key)
-        lk.wait_heartbeat()
+        try:
+            lk.wait_heartbeat()
+        except BaseException:
+            lk.close()  # its socket: the caller never gets the link to close
+            raise
         return lk
 
 

@@ -6,7 +6,6 @@ import json
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from groundstation.cli.app import NEGATIVE_NUMBERS_OK, app, fail, out, with_link
 from groundstation.link import GsError, VehicleLink
@@ -21,47 +20,15 @@ def status(
     from groundstation import commands
 
     def run(lk: VehicleLink) -> None:
+        from groundstation.watch_mavlink import gps_text, status_table
+
         s = commands.status(lk)
         if as_json:
             print(json.dumps(s.as_dict()))
             return
-        t = Table(title=f"vehicle {s.sysid}", show_header=False)
-        t.add_row("mode", s.mode)
-        t.add_row("armed", "[red]ARMED[/]" if s.armed else "disarmed")
-        t.add_row("landed", s.landed or "?")
-        t.add_row(f"position {s.position_frame} (m)", _vec(s.position_neu_m))
-        t.add_row("velocity N E U (m/s)", _vec(s.velocity_neu_mps))
-        t.add_row("roll pitch heading (deg)", _vec(s.attitude_deg, 1))
-        t.add_row("health", _health(s.battery))
-        t.add_row(
-            "link",
-            f"{s.link['url']}  {s.link['messages_per_s']} msg/s  loss {s.link['loss_pct']} %",
-        )
-        for text in s.texts:
-            t.add_row("message", text)
-        out.print(t)
+        out.print(status_table(s, gps_text(lk.last.get("GPS_RAW_INT"))))
 
     with_link(ctx, run)
-
-
-def _health(h: dict | None) -> str:
-    if not h:
-        return "no SYS_STATUS"
-    parts = []
-    if h.get("voltage_v") is not None:
-        parts.append(f"battery {h['voltage_v']:.1f} V")
-    if h.get("remaining_pct") is not None:
-        parts.append(f"{h['remaining_pct']} %")
-    if "prearm_ok" in h:
-        parts.append("pre-arm ok" if h["prearm_ok"] else "[yellow]pre-arm failing[/]")
-    bad = h.get("unhealthy") or []
-    parts.append(f"[red]unhealthy: {', '.join(bad)}[/]" if bad else "sensors ok")
-    parts.append(f"load {h['load_pct']:.0f} %")
-    return ", ".join(parts)
-
-
-def _vec(v, digits: int = 2) -> str:
-    return "?" if v is None else "  ".join(f"{x:+.{digits}f}" for x in v)
 
 
 @app.command()

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from groundstation.cli.app import app, err, fail, get_opts, out
-from groundstation.link import GsError
+from groundstation.link import GsError, UsageError
 
 
 @app.command()
@@ -48,18 +48,28 @@ def watch(
             max=64,
         ),
     ] = 1,
+    source: Annotated[
+        str,
+        typer.Option(
+            help="auto: quadsil's zenoh telemetry, else (none within 2 s: PX4, ArduPilot) the "
+            "MAVLink view on --link; zenoh; mavlink"
+        ),
+    ] = "auto",
 ) -> None:
     """Live view of the zenoh telemetry: tracking, errors, inputs vs limits, observers, timing.
 
     Shows every vehicle it hears (a row per sysid; one vehicle: the full view); the global
-    --sysid selects one.
+    --sysid selects one. A vehicle without zenoh telemetry (PX4, ArduPilot): the MAVLink view
+    (mode, armed, landed, position from home, attitude, battery, GPS, messages) on --link.
     """
-    from groundstation.watch import run_watch
+    from groundstation.watch import SOURCES, run_watch
 
     o = get_opts(ctx)
+    if source not in SOURCES:
+        raise fail(UsageError(f"--source {source!r}: one of {', '.join(SOURCES)}"))
     picked = ctx.parent is not None and ctx.parent.get_parameter_source("sysid").name != "DEFAULT"
     try:
-        run_watch(o, duration, hz, out, all_vehicles=not picked, vehicles=vehicles)
+        run_watch(o, duration, hz, out, all_vehicles=not picked, vehicles=vehicles, source=source)
     except GsError as e:
         raise fail(e) from None
 

@@ -299,5 +299,9 @@ def test_no_vehicle_answers_within_the_timeout() -> None:
 
 
 def test_watch_without_telemetry_fails_clearly() -> None:
-    r = gs("--zenoh-connect", f"tcp/127.0.0.1:{free_tcp_port()}", "watch", gtimeout=1.0)
+    """Neither zenoh telemetry nor, after it, a MAVLink vehicle: both said, exit 1."""
+    nowhere = f"udpin:127.0.0.1:{free_udp_port()}"
+    r = gs("--zenoh-connect", f"tcp/127.0.0.1:{free_tcp_port()}", "watch", link=nowhere,
+           gtimeout=1.0)  # fmt: skip
     assert r.returncode == 1 and "no telemetry on zenoh" in r.stderr, r.stderr
+    assert "no vehicle heartbeat" in r.stderr, r.stderr

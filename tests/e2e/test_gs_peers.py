@@ -166,6 +166,10 @@ def _fly(peer: Peer) -> None:
         return p is not None and math.dist(p, GOTO_NEU) < GOTO_TOL_M
 
     observe(url, at_goto, 60, f"within {GOTO_TOL_M} m of {GOTO_NEU}")
+    # gs watch without zenoh telemetry: the MAVLink view (issue 17)
+    out = ok(gs(url, "watch", "--source", "mavlink", "--duration", "1.5"))
+    screen = out[out.rindex("MAVLink view") :]
+    assert peer.name in out and "ARMED" in screen and "position N E U from home" in screen, out
 
     out = ok(gs(url, "trajectory", "figure8", "--size", str(FIG8_SIZE_M), "--rate", "0.5",
                 "--wait"))  # fmt: skip

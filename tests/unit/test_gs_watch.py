@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -119,3 +120,82 @@ def test_the_autopilots_status_payload_carries_home_as_watch_reads_it() -> None:
     assert "from home" in name and home_ned == pytest.approx((0.1, 0.25, 0.2))
     p = schema.status_payload(False, "disarmed")
     assert p["home_m"] is None and "origin" in view_frame(p)[0]
+
+
+# --- the MAVLink view (groundstation.watch_mavlink): a vehicle without zenoh telemetry -------
+def _streaming_vehicle(port: int):
+    """A fake PX4-like vehicle on udpin `port`: HEARTBEAT (FakeVehicle) and, from a thread,
+    the standard messages at 10 Hz; HOME_POSITION on request, 1 m north of the local origin."""
+    import threading
+    import time
+
+    from tests.unit.test_gs_protocols import FakeVehicle
+
+    def answer(veh, m) -> None:
+        if m.get_type() == "COMMAND_LONG" and m.command == 512 and int(m.param1) == 242:
+            veh.mav.command_ack_send(512, 0)
+            veh.mav.home_position_send(473977420, 85455940, 488000, 1.0, 0.0, 0.0,
+                                       (1, 0, 0, 0), 0, 0, 0)  # fmt: skip
+
+    veh = FakeVehicle(port, answer)
+    veh.base_mode = 1 | 128  # armed
+    stop = threading.Event()
+
+    def feed() -> None:
+        while not stop.is_set():
+            veh.mav.local_position_ned_send(0, 3.0, 2.0, -5.0, 0.0, 0.0, 0.0)  # 5 m up
+            veh.mav.attitude_send(0, 0.0, 0.0, 1.5707963, 0.0, 0.0, 0.0)  # facing east
+            veh.mav.extended_sys_state_send(0, 2)  # in air
+            veh.mav.sys_status_send(0, 0, 0, 250, 12100, -1, 77, 0, 0, 0, 0, 0, 0)
+            veh.mav.gps_raw_int_send(0, 3, 473977420, 85455940, 488000, 0, 0, 0, 0, 10)
+            stop.wait(0.1)
+
+    t = threading.Thread(target=feed, daemon=True)
+    t.start()
+
+    def close() -> None:
+        stop.set()
+        t.join(2)
+        veh.close()
+
+    time.sleep(0.05)
+    return close
+
+
+def test_watch_falls_back_to_the_mavlink_view() -> None:
+    """Issue 17: `gs watch` of a vehicle with no zenoh telemetry (PX4, ArduPilot) shows the
+    MAVLink view after 2 s of zenoh silence, from the standard messages: mode, armed, landed,
+    N E U from home (HOME_POSITION asked once), heading, battery, GPS."""
+    from typer.testing import CliRunner
+
+    from groundstation.cli import app
+    from tests.conftest import free_tcp_port, free_udp_port
+
+    port = free_udp_port()
+    close = _streaming_vehicle(port)
+    try:
+        r = CliRunner().invoke(app, [
+            "--link", f"udpin:127.0.0.1:{port}", "--zenoh-connect",
+            f"tcp/127.0.0.1:{free_tcp_port()}", "--timeout", "3", "watch", "--duration", "2.5",
+        ], env={"COLUMNS": "160"}, terminal_width=160)  # fmt: skip
+    finally:
+        close()
+    assert r.exit_code == 0, r.output
+    tail = r.output[r.output.rindex("MAVLink view") :]  # the last screen
+    assert "no telemetry on zenoh for" in r.output
+    for want in ("AUTO.LOITER", "ARMED", "in air", "+2.00  +2.00  +5.00",  # N E U from home
+                 "+90.0", "battery 12.1 V", "77 %", "fix 3D, 10 satellites", "msg/s"):  # fmt: skip
+        assert want in tail, (want, tail)
+    assert re.search(r" [1-9][0-9.]* msg/s", tail), tail  # the last second's rate
+
+
+def test_mavlink_view_says_stale_when_the_heartbeat_stops() -> None:
+    from groundstation import commands
+    from groundstation.watch_mavlink import render
+
+    s = commands.Status(1, "PX4", "AUTO.LOITER", False, 3, (0.0, 0.0, 0.0), None, None,
+                        "on ground", None, {"url": "u", "messages_per_s": 0, "loss_pct": 0},
+                        [])  # fmt: skip
+    assert "STALE" not in _text(render(s, None, 1.0))
+    assert "STALE: no heartbeat for 2.5 s" in _text(render(s, None, 2.5))
+    assert "no SYS_STATUS" in _text(render(s, None, None))
