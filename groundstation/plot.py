@@ -3,7 +3,8 @@
 Input: OUT.telemetry.jsonl from `gs record` / `gs demo` (zenoh `state`, `reference`,
 `control`, `observer`, `status`), with OUT.tlog beside it for home; or a tlog alone, as
 MAVProxy, QGroundControl or `gs record --no-zenoh` write it (plot_tlog.py: positions,
-setpoints, attitude, modes and armed state from the MAVLink messages).
+setpoints, attitude, modes and armed state from the MAVLink messages); or an onboard ULog
+(.ulg), PX4's or quadsil's autopilot's (plot_ulog.py).
 
 One frame for every figure and metric, the operator's (groundstation/userframe.py): N, E, U
 metres from home (HOME_POSITION of the tlog, else `status.home_m`; without either, from the
@@ -346,28 +347,36 @@ def metrics_table(metrics: dict, min_s: float = 3.0):
     return t
 
 
+def _load(log: Path) -> tuple[Flight, str]:
+    """(the flight, the path stem figures are named after) of a recording or an onboard log."""
+    from groundstation import plot_tlog
+
+    if log.suffix == ".ulg":  # an onboard log: PX4's, or quadsil's (plot_ulog.py)
+        from groundstation import plot_ulog
+
+        if not log.is_file():
+            raise UsageError(f"{log}: no such ULog")
+        return plot_ulog.load_ulog(log), str(log)[: -len(".ulg")]
+    jsonl, tlog = resolve_log(log)
+    if jsonl is None:
+        assert tlog is not None
+        return plot_tlog.load_tlog(tlog), str(tlog)[: -len(".tlog")]
+    f = load_flight(jsonl, plot_tlog.home_ned(tlog) if tlog is not None else None)
+    if f.pos is None and tlog is not None:
+        f.pos = f.est = plot_tlog.load_tlog(tlog).est
+        f.pos_source = "estimate (tlog LOCAL_POSITION_NED)"
+    return f, str(jsonl)[: -len(".telemetry.jsonl")]
+
+
 def plot_log(log: Path, out_dir: Path | None = None, scenario: Path | None = None) -> PlotResult:
     """Figures + metrics of a recording (resolve_log). scenario: the simplant scenario TOML
     the flight ran (default: scenario.toml beside the recording, as `gs demo` writes it),
     for the true disturbance on the observer figure."""
-    from groundstation import plot_figures, plot_tlog
+    from groundstation import plot_figures
 
-    jsonl, tlog = resolve_log(log)
-    home = plot_tlog.home_ned(tlog) if tlog is not None else None
-    if jsonl is not None:
-        f = load_flight(jsonl, home)
-        base = str(jsonl)[: -len(".telemetry.jsonl")]
-    else:
-        assert tlog is not None
-        f = plot_tlog.load_tlog(tlog)
-        base = str(tlog)[: -len(".tlog")]
-    if f.pos is None and tlog is not None and jsonl is not None:
-        g = plot_tlog.load_tlog(tlog)
-        f.pos = f.est = g.est
-        f.pos_source = "estimate (tlog LOCAL_POSITION_NED)"
-    src = jsonl or tlog
+    f, base = _load(log)
     if f.pos is None and f.ref_pos is None and f.u_app is None:
-        raise UsageError(f"{src}: no state, reference or control samples to plot")
+        raise UsageError(f"{log}: no state, reference or control samples to plot")
     out_dir = out_dir or Path(base).parent
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = Path(base).name
