@@ -76,12 +76,15 @@ def watch(
 
 @app.command()
 def plot(
-    log: Annotated[Path, typer.Argument(help="OUT.telemetry.jsonl (or OUT / OUT.tlog)")],
+    log: Annotated[
+        Path, typer.Argument(help="OUT.telemetry.jsonl (or OUT / OUT.tlog / any tlog / a .ulg)")
+    ],
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="figure folder [default: next to LOG]")
     ] = None,
 ) -> None:
-    """Paper-style figures (PNG) and a metrics summary (JSON + table) from a recording."""
+    """Paper-style figures (PNG) and a metrics summary (JSON + table) from a recording, a
+    tlog or an onboard ULog (PX4's, or quadsil's from `gs log download`)."""
     from groundstation import plot as plot_mod
 
     try:
