@@ -76,21 +76,30 @@ def test_quadsil_flight_log(tmp_path) -> None:
     from autopilot.flightlog import FlightLog
     from autopilot.mavlink.params_server import ParamStore
     from autopilot.params import AutopilotParams
-    from tests.unit.test_flightlog import FakeAp, _fly, _wait_written
+    from tests.support.procs import wait_for
+    from tests.unit.test_flightlog import FakeAp, _fly
 
     log = FlightLog(tmp_path / "log", rate_hz=50.0,
                     params=ParamStore(AutopilotParams(), ControlParams()))  # fmt: skip
     ap = FakeAp()
     _fly(ap, log, 1.0, armed=True, outputs=True)
-    _fly(ap, log, 0.1, armed=False, outputs=True)
-    log.close(wait_s=5.0)
-    _wait_written(log.closed)
-    f = plot_ulog.load_ulog(log.closed[0])
+    _fly(ap, log, 0.1, armed=False, outputs=True)  # the disarm closes it (its thread writes)
+    path = log.closed[0]
+
+    def disarm_written() -> bool:  # the last sample, written by the log's thread
+        try:
+            f = plot_ulog.load_ulog(path)
+        except UsageError:  # not there yet, or only its header
+            return False
+        return bool(f.armed) and f.armed[-1][1] is False
+
+    wait_for(disarm_written, 10, "the log written up to the disarm", poll=0.1)
+    f = plot_ulog.load_ulog(path)
     assert f.frame == userframe.FROM_ORIGIN and "vehicle_state" in f.pos_source
     # FakeAp flies east along x_ENU = t at 1 m: N 0, E t, U 1
     assert f.est.y[0] == pytest.approx((0.0, ap.period_s, 1.0), abs=1e-6)
     assert np.all(np.isfinite(f.ref_pos.y[-1])) and f.u_app.y[-1][0] == pytest.approx(7.8)
-    assert [m for _, m in f.ref_source] == ["POSCTL"] and f.armed[0][1] is True
+    assert [m for _, m in f.ref_source] == ["POSCTL"] and [a for _, a in f.armed] == [True, False]
     m = plot.compute_metrics(f)  # (the figures: the PX4 test draws them)
     assert m["segments"] and m["segments"][0]["rms_norm_m"] == pytest.approx(0.0, abs=1e-6)
 
