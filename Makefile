@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,experiments]'
 	$(PY) -m pip install --quiet --no-deps MAVProxy==1.8.75 pyserial==3.5  # console only: no GUI deps
 	touch $(STAMP)
 
