@@ -32,3 +32,31 @@ def udp_port() -> int:
 @pytest.fixture
 def tcp_port() -> int:
     return free_tcp_port()
+
+
+# --- what each test costs: wall and CPU (this process + its reaped children) ----------------
+# QUADSIL_TEST_COSTS=path.jsonl: one line per test phase. CPU seconds do not grow with the
+# machine's load the way wall seconds do, so a run on a busy machine still ranks the tests by
+# what they cost an idle 2-core one (CPU / 2 is the floor of their idle wall time).
+_COSTS = os.environ.get("QUADSIL_TEST_COSTS")
+
+
+def _cpu_s() -> float:
+    import resource
+
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+if _COSTS:
+    import json
+    import time
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        t0, c0 = time.monotonic(), _cpu_s()
+        yield
+        with open(_COSTS, "a") as f:
+            f.write(json.dumps({"test": item.nodeid, "wall_s": round(time.monotonic() - t0, 3),
+                                "cpu_s": round(_cpu_s() - c0, 3)}) + "\n")  # fmt: skip

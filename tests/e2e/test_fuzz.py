@@ -56,7 +56,7 @@ KNOWN_COMMANDS = set(mav2.enums["MAV_CMD"])
 
 def _value(rng: random.Random, ftype: str, length: int):
     if ftype == "char":
-        return bytes(rng.randrange(256) for _ in range(rng.randrange(length + 1)))
+        return rng.randbytes(rng.randrange(length + 1))
     one = _float if ftype in ("float", "double") else _int
     if length:
         return [one(rng, ftype) for _ in range(length)]
@@ -72,7 +72,10 @@ def _float(rng: random.Random, _ftype: str) -> float:
 
 def _int(rng: random.Random, ftype: str) -> int:
     lo, hi = _INT_RANGES[ftype]
-    return rng.choice((lo, hi, 0)) if rng.random() < 0.2 else rng.randint(lo, hi)
+    if rng.random() < 0.2:
+        return rng.choice((lo, hi, 0))
+    # every span is a power of two: getrandbits is uniform over it (and ~10x randint's speed)
+    return lo + rng.getrandbits((hi - lo).bit_length())
 
 
 class FrameFactory:
@@ -82,19 +85,26 @@ class FrameFactory:
         self.rng = rng
         self.mav = mav2.MAVLink(None, srcSystem=200, srcComponent=42)
         self.classes = sorted(mav2.mavlink_map.values(), key=lambda c: c.id)
+        # per class: (name, type, array length) of each constructor argument, once
+        self.fields = {
+            c: [
+                (n, t, dict(zip(c.ordered_fieldnames, c.array_lengths, strict=True))[n])
+                for n, t in zip(c.fieldnames, c.fieldtypes, strict=True)
+            ]
+            for c in self.classes
+        }
 
     def valid(self) -> bytes:
         """A valid frame of a random message, random fields, never addressed to us."""
         rng = self.rng
         for _ in range(20):
             cls = rng.choice(self.classes)
-            lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
             args = []
-            for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+            for name, ftype, length in self.fields[cls]:
                 if name == "target_system":
                     args.append(rng.randint(2, 255))  # not us, not broadcast (0)
                 else:
-                    args.append(_value(rng, ftype, lengths[name]))
+                    args.append(_value(rng, ftype, length))
             self.mav.srcSystem, self.mav.srcComponent = rng.randint(2, 255), rng.randrange(256)
             try:
                 return cls(*args).pack(self.mav)
@@ -122,7 +132,7 @@ class FrameFactory:
         rng = self.rng
         kind = rng.randrange(5)
         if kind == 0:  # random bytes, sometimes starting like a frame
-            data = bytes(rng.randrange(256) for _ in range(rng.randint(1, 280)))
+            data = rng.randbytes(rng.randint(1, 280))
             return (b"\xfd" + data) if rng.random() < 0.5 else data
         frame = bytearray(self.valid())
         if kind == 1:  # truncated
@@ -143,7 +153,7 @@ class FrameFactory:
         # oversize: the length field says more than the message holds, CRC made right
         if frame[1] >= 255:
             return bytes(frame[:-1])  # already as long as a frame gets: truncate it instead
-        extra = bytes(rng.randrange(256) for _ in range(rng.randint(1, 255 - frame[1])))
+        extra = rng.randbytes(rng.randint(1, 255 - frame[1]))
         payload = bytes(frame[10:-2]) + extra
         head = bytearray(frame[:10])
         head[1] = len(payload)
