@@ -120,24 +120,35 @@ def _param_set_at_once(mp: MavProxy, st: Station, detected: float) -> None:
 
 def _set_before_list(tlog: Path) -> bool:
     """MAVProxy's telemetry log: its OpenFileRO of @PARAM/param.pck was ACKed (with the
-    file's size), and its first PARAM_SET came before any PARAM_REQUEST_LIST of its own."""
+    file's size), and its first PARAM_SET came before any PARAM_REQUEST_LIST of its own.
+    Prints where the time went, on MAVProxy's clock, from the vehicle's first HEARTBEAT."""
     from quadsil import ftp_wire
 
     log = mavutil.mavlink_connection(str(tlog))
     asked: set[int] = set()
-    acked = False
-    while (
-        m := log.recv_match(type=["FILE_TRANSFER_PROTOCOL", "PARAM_SET", "PARAM_REQUEST_LIST"])
-    ) is not None:
-        if m.get_type() == "PARAM_SET":
-            return acked
-        if m.get_type() == "PARAM_REQUEST_LIST":
+    at: dict[str, float] = {}
+    kinds = ["HEARTBEAT", "FILE_TRANSFER_PROTOCOL", "PARAM_SET", "PARAM_REQUEST_LIST"]
+    while (m := log.recv_match(type=kinds)) is not None:
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            if m.get_srcSystem() == 1:
+                at.setdefault("heartbeat", m._timestamp)
+            continue
+        if kind == "PARAM_REQUEST_LIST":
             return False
+        if kind == "PARAM_SET":
+            t = {k: f"+{v - at.get('heartbeat', v):.2f}" for k, v in at.items()}
+            print(f"MAVProxy's log (s from the first HEARTBEAT): {t}, PARAM_SET "
+                  f"+{m._timestamp - at.get('heartbeat', m._timestamp):.2f}")  # fmt: skip
+            return "ack" in at
         p = ftp_wire.Payload.parse(bytes(m.payload))
         if p.opcode == ftp_wire.OPEN_RO and p.path().startswith("@PARAM/param.pck"):
             asked.add((p.seq + 1) & 0xFFFF)
+            at.setdefault("asked", m._timestamp)
         elif p.opcode == ftp_wire.ACK and p.req_opcode == ftp_wire.OPEN_RO and p.seq in asked:
-            acked = True
+            at.setdefault("ack", m._timestamp)
+        elif p.req_opcode == ftp_wire.BURST and "ack" in at:
+            at["last burst packet"] = m._timestamp
     return False
 
 
