@@ -66,6 +66,29 @@ MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
 
+# What a HIL_SENSOR's time says (sensor_time_kind).
+NEXT, DUPLICATE, STALE, RESTART = "next", "duplicate", "stale", "restart"
+# A sample older than the latest by at most this is a late datagram of the same plant run; a
+# plant that restarts without the reset bit (a foreign simulator) starts again near 0, far
+# further back. 0.5 s: more than a loopback or LAN datagram is ever held (FaultProxy's reorder
+# holds 20 ms), less than any restart.
+STALE_WINDOW_US = 500_000
+
+
+def sensor_time_kind(usec: int, last_usec: int, fields_updated: int) -> str:
+    """How to take a HIL_SENSOR stamped `usec` after the latest fused one (`last_usec`, -1
+    before the first): the same step again, a late copy of an earlier step, a restarted
+    plant (the reset bit, or time far back), or the next sample."""
+    if last_usec < 0:
+        return NEXT
+    if usec == last_usec:
+        return DUPLICATE  # a re-sent first sample after a restart keeps its reset bit
+    if fields_updated & HIL_SENSOR_RESET:
+        return RESTART
+    if usec < last_usec:
+        return STALE if last_usec - usec <= STALE_WINDOW_US else RESTART
+    return NEXT
+
 
 @dataclass
 class Autopilot:
@@ -299,14 +322,18 @@ class Autopilot:
         """One HIL_SENSOR: fuse it, run the control tick if one is due, answer, then the rest."""
         t_rx = time.perf_counter()
         usec = int(msg.time_usec)
-        if usec == self._last_sensor_usec:
+        kind = sensor_time_kind(usec, self._last_sensor_usec, msg.fields_updated)
+        if kind == DUPLICATE:
             # The plant re-sent a step (our answer was lost): answer again, fuse nothing.
             self.counters.duplicate_sensors += 1
             self._send_controls(usec)
             return
-        if usec < self._last_sensor_usec or (
-            msg.fields_updated & HIL_SENSOR_RESET and self._last_sensor_usec >= 0
-        ):
+        if kind == STALE:
+            # A late copy of an earlier step (reordered or delayed on the way): the plant has
+            # moved on, so neither fuse it nor answer it.
+            self.counters.stale_sensors += 1
+            return
+        if kind == RESTART:
             self._on_time_jump(usec)
         elif not self.lockstep and self._last_sensor_usec >= 0:
             # Real time: a sample arriving more than one control period later than the plant's

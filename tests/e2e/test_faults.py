@@ -257,7 +257,10 @@ def test_reorder_flies_the_same_flight(clean) -> None:
     run = run_lockstep(f, f)
     assert run.plant["steps"] == STEPS
     assert run.proxy.to_server.reordered > 0 and run.proxy.to_client.reordered > 0
-    assert run.autopilot["sensors"] == STEPS
+    # each step fused once; a copy held past its successor (a busy machine) is stale, dropped,
+    # and never taken for a restarted plant (which would disarm the vehicle)
+    assert run.autopilot["sensors"] == STEPS, run.autopilot
+    assert run.autopilot["time_jumps"] == 0, run.autopilot
     _same_flight(run, clean)
 
 
