@@ -241,8 +241,10 @@ def _hover_deviation(z: StateSubscriber, since: float, at: list[float]) -> tuple
 def _vehicle(tmp_path):
     plant_port, gcs_port, z_port = free_udp_port(), free_udp_port(), free_tcp_port()
     gcs_bind, api_bind, api_port = free_udp_port(), free_udp_port(), free_udp_port()
+    # Paced at 2x real time: the hover is held for the fuzz's wall seconds, and an unpaced
+    # lockstep would take the CPU the fuzzer needs to send (the fuzz, not the speed, matters).
     plant = Proc(["simplant", "--link", f"udpin:127.0.0.1:{plant_port}", "--scenario", "hover",
-                  "--seed", "3"], "simplant")  # fmt: skip
+                  "--seed", "3", "--speed-factor", "2"], "simplant")  # fmt: skip
     ap = Proc(
         ["autopilot", "--plant", f"udpout:127.0.0.1:{plant_port}",
          "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--gcs-bind", f"127.0.0.1:{gcs_bind}",
