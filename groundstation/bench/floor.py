@@ -18,8 +18,8 @@ What the probe sees, the machine did; what the autopilot sees beyond it is ours.
 `cyclictest` (Debian's rt-tests) is installed, it runs too, as the kernel timer's own floor
 (wake-up latency of one thread, no network), reported beside the probe.
 
-    python -m groundstation.bench.floor recv PORT RATE_HZ SECONDS OUT.json
-    python -m groundstation.bench.floor send PORT RATE_HZ SECONDS
+    python -m groundstation.bench.floor recv PORT RATE_HZ SECONDS OUT.json [--fifo PRIO]
+    python -m groundstation.bench.floor send PORT RATE_HZ SECONDS [--fifo PRIO]
 
 This module imports neither the plant nor the autopilot; the verdict rules are pure functions
 (:func:`verdicts`), unit-tested.
@@ -31,6 +31,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import re
 import select
 import shutil
@@ -305,7 +306,23 @@ def parse_cyclictest(text: str) -> dict | None:
             "overflows": overflows}  # fmt: skip
 
 
+def raise_to_fifo(priority: int | None) -> None:
+    """SCHED_FIFO `priority` for this process from now on (best effort: not permitted, it
+    stays as it is). The probe calls it after its imports, right before it measures: a probe
+    started at FIFO imports at FIFO, and at the loops' own priority on their CPUs nothing
+    preempts it, so its start-up stalled the plant and the autopilot for 300-450 ms (seen
+    at the start of every real-time phase, attributed to us: rightly, but not our loops')."""
+    if priority is None or not hasattr(os, "sched_setscheduler"):
+        return
+    with contextlib.suppress(PermissionError, OSError):
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+
 def _main(argv: list[str]) -> int:
+    priority = None
+    if len(argv) >= 2 and argv[-2] == "--fifo":
+        priority, argv = int(argv[-1]), argv[:-2]
+    raise_to_fifo(priority)
     if len(argv) >= 4 and argv[0] == "send":
         run_sender(int(argv[1]), float(argv[2]), float(argv[3]))
         return 0

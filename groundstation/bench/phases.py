@@ -219,12 +219,15 @@ class _Floor:
         port = free_port()
         mod = "groundstation.bench.floor"
         rate, secs = f"{cfg.rate_hz:g}", f"{seconds:g}"
+        # Pinned from the start, SCHED_FIFO only once imported (floor.raise_to_fifo): a
+        # start-up at the loops' priority on their CPUs would stall them.
+        fifo = ["--fifo", str(cfg.priority)] if cfg.priority is not None else []
         self.cpu0 = benchfloor.read_cpu_times()
-        self.recv = Child([mod, "recv", str(port), rate, secs, str(out)],
-                          sched_preexec(cfg.autopilot_cpu, cfg.priority))
+        self.recv = Child([mod, "recv", str(port), rate, secs, str(out), *fifo],
+                          sched_preexec(cfg.autopilot_cpu, None))  # fmt: skip
         time.sleep(0.1)  # bound before the first send (a lost first datagram costs nothing)
-        self.send = Child([mod, "send", str(port), rate, secs],
-                          sched_preexec(cfg.plant_cpu, cfg.priority))
+        self.send = Child([mod, "send", str(port), rate, secs, *fifo],
+                          sched_preexec(cfg.plant_cpu, None))  # fmt: skip
         self.cyclic: subprocess.Popen | None = None
         if benchfloor.cyclictest_path():
             self.cyclic = subprocess.Popen(
