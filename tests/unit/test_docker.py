@@ -379,7 +379,9 @@ def test_dockerfile_shape():
     makefile = (REPO / "Makefile").read_text()
     assert "-m venv .venv" in install and "-m venv $(VENV)" in makefile
     assert "pip install --quiet --upgrade pip" in install and "--upgrade pip" in makefile
-    assert "pip install --quiet -e ." in install and "install --quiet -e '.[test]'" in makefile
+    # the image: the programs only; the venv adds the test tools and the harness's extra
+    assert "pip install --quiet -e ." in install and "[" not in install.split("-e .")[1][:1]
+    assert "install --quiet -e '.[test,experiments]'" in makefile
 
 
 ABS = re.compile(r"(?<![\w.$])(/opt/quadsil|/etc/quadsil|/data)(?=[/:\s\"']|$)")
