@@ -194,7 +194,7 @@ class FlightLog:
             t["controller_internals"] = w.format("controller_internals", fields)
         out = bytearray(w.header())
         info = {"sys_name": "quadsil", "ver_hw": "SITL", "sys_os_name": sys.platform}
-        info |= {"controller": getattr(ap, "controller_name", "")} | self.info
+        info |= {"controller": ap.controller_name} | self.info
         for k, v in info.items():
             out += w.info(k, v)
         out += w.info("time_ref_utc", 0, "int32_t")
@@ -217,7 +217,7 @@ class FlightLog:
         self._probed[type(ap.controller)] = self._probe_internals(ap, ap.snapshot())
 
     def _internals_for(self, ap: Any, snap: Any) -> dict[str, Any]:
-        out = getattr(ap, "_last_out", None)
+        out = ap.last_output
         if out is not None:
             return out.internals
         known = self._probed.get(type(ap.controller))
@@ -268,7 +268,7 @@ class FlightLog:
             )
         else:
             buf += w.data(top["reference"], (us, *([math.nan] * 10), 0))
-        co = getattr(ap, "_last_out", None)
+        co = ap.last_output
         motors = co is not None
         zero = (0.0, 0.0, 0.0, 0.0)
         buf += w.data(

@@ -505,6 +505,12 @@ class Autopilot:
             ),
         )
 
+    @property
+    def last_output(self) -> ControlOutput | None:
+        """The latest control tick's controller output; None while the motors are off (the
+        flight log's inputs and controller internals)."""
+        return self._last_out
+
     # --- what command handlers see (autopilot.commands.Vehicle) -----------------------------
     def estimate_ok(self) -> bool:
         return self._health is not None and self._health.valid

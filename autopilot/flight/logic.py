@@ -137,7 +137,7 @@ class FlightLogic:
         self.armed = True
         self._ground_z = self._state.position_m[2]  # home's height: where landing stops
         self._hold_here()
-        self._emit(6, "Armed")
+        self._emit(mav.SEV_INFO, "Armed")
         if self.mode == "AUTO.TAKEOFF" or self._pending_takeoff:
             self._pending_takeoff = False
             self.takeoff(None)
@@ -151,7 +151,7 @@ class FlightLogic:
         self.armed = False
         self._traj = None
         self._segment = None
-        self._emit(6, "Disarmed")
+        self._emit(mav.SEV_INFO, "Disarmed")
         return True, ""
 
     def takeoff(self, alt_rel_m: float | None = None) -> tuple[bool, str]:
@@ -167,13 +167,13 @@ class FlightLogic:
         if self.landed_state != LANDED_ON_GROUND and alt < p[2]:
             # PX4 (navigator takeoff): a takeoff never goes down; hold the current altitude.
             alt = p[2]
-            self._emit(5, "Already higher than takeoff altitude")
+            self._emit(mav.SEV_NOTICE, "Already higher than takeoff altitude")
         target = (p[0], p[1], alt)
         self._start_segment(base, target, base.yaw_rad)
         self.mode = "AUTO.TAKEOFF"
         if self.landed_state == LANDED_ON_GROUND:
             self.landed_state = LANDED_TAKEOFF
-        self._emit(6, f"Takeoff to {alt:.1f} m")
+        self._emit(mav.SEV_INFO, f"Takeoff to {alt:.1f} m")
         return True, ""
 
     def land(self) -> tuple[bool, str]:
@@ -185,7 +185,7 @@ class FlightLogic:
         self._land_t0 = self._t
         self._land_since = None
         self.landed_state = LANDED_LANDING
-        self._emit(6, "Landing")
+        self._emit(mav.SEV_INFO, "Landing")
         return True, ""
 
     def hold(self) -> tuple[bool, str]:
@@ -251,7 +251,7 @@ class FlightLogic:
         self.mode = "AUTO.TRAJECTORY"
         if self.landed_state == LANDED_ON_GROUND:
             self.landed_state = LANDED_IN_AIR
-        self._emit(6, f"Trajectory {name} started")
+        self._emit(mav.SEV_INFO, f"Trajectory {name} started")
         return True, ""
 
     def trajectory_progress(self) -> float | None:
@@ -268,11 +268,11 @@ class FlightLogic:
             return
         if self.landed_state == LANDED_ON_GROUND:
             self.disarm(force=True)
-            self._emit(2, f"Failsafe: {reason}: disarmed")
+            self._emit(mav.SEV_CRITICAL, f"Failsafe: {reason}: disarmed")
             return
         if self.mode != "AUTO.LAND":
             self.land()
-            self._emit(2, f"Failsafe: {reason}: landing")
+            self._emit(mav.SEV_CRITICAL, f"Failsafe: {reason}: landing")
 
     def set_mode(
         self, name: str, offboard_ready: bool = False, mission: Callable[[], Any] | None = None
@@ -316,7 +316,7 @@ class FlightLogic:
             self.mode = name
             if self.landed_state == LANDED_ON_GROUND:
                 self.landed_state = LANDED_TAKEOFF
-            self._emit(6, "Mission started")
+            self._emit(mav.SEV_INFO, "Mission started")
             return True, ""
         if name == "AUTO.RTL":
             if not flying:
@@ -344,10 +344,11 @@ class FlightLogic:
         self._rtl_climbing = z > z_now
         if self._rtl_climbing:
             self._start_segment(self._ref, (here[0], here[1], z), self._ref.yaw_rad)
-            self._emit(5, f"Returning to launch: climbing to {z - self._ground_z:.1f} m")
+            climb_m = z - self._ground_z
+            self._emit(mav.SEV_NOTICE, f"Returning to launch: climbing to {climb_m:.1f} m")
         else:
             self._start_segment(self._ref, (home_xy[0], home_xy[1], z), self._ref.yaw_rad)
-            self._emit(5, "Returning to launch")
+            self._emit(mav.SEV_NOTICE, "Returning to launch")
 
     # --- the tick -------------------------------------------------------------------------
     def update(self, t_s: float, state: VehicleState, u1_applied_n: float) -> FlightOutput:
@@ -367,7 +368,7 @@ class FlightLogic:
                 self._ref = ref
                 self.landed_state = LANDED_ON_GROUND
                 self.mode = "AUTO.LOITER"
-                self._emit(6, "Landing detected")
+                self._emit(mav.SEV_INFO, "Landing detected")
                 self.disarm(force=True)
                 if self.on_landed is not None:
                     self.on_landed()
@@ -387,7 +388,7 @@ class FlightLogic:
             if self.mission_progress is not None and self._traj_name == "mission":
                 self.mission_progress(tt)
             if tt >= self._traj.duration_s:
-                self._emit(6, f"Trajectory {self._traj_name} complete")
+                self._emit(mav.SEV_INFO, f"Trajectory {self._traj_name} complete")
                 mission_land = self._traj_name == "mission" and self._mission_land
                 self._traj = None
                 self._traj_done = True
@@ -406,7 +407,7 @@ class FlightLogic:
             if self._segment.done(tt) and self.mode == "AUTO.TAKEOFF":
                 self.mode = "AUTO.LOITER"
                 self.landed_state = LANDED_IN_AIR
-                self._emit(6, "Takeoff complete")
+                self._emit(mav.SEV_INFO, "Takeoff complete")
             elif self._segment.done(tt) and self.mode == "AUTO.RTL" and self._rtl_climbing:
                 self._rtl_climbing = False  # at the return altitude: now home, at that height
                 home = self._rtl_home or (0.0, 0.0)

@@ -67,7 +67,7 @@ class FakeAp:
     controller: FakeController = field(default_factory=FakeController)
     controller_name: str = "ft"
     period_s: float = 0.002
-    _last_out: ControlOutput | None = None
+    last_output: ControlOutput | None = None
     counters: SimpleNamespace = field(
         default_factory=lambda: SimpleNamespace(control_ticks=0, deadline_misses=0)
     )
@@ -78,7 +78,7 @@ class FakeAp:
     def snapshot(self):
         x = self.t_s
         st = VehicleState(position_m=(x, 0.0, 1.0), velocity_mps=(1.0, 0.0, 0.0))
-        ref = Reference(position_m=(x, 0.0, 1.0)) if self._last_out is not None else None
+        ref = Reference(position_m=(x, 0.0, 1.0)) if self.last_output is not None else None
         return SimpleNamespace(time_usec=round(self.t_s * 1e6), state=st, reference=ref,
                                estimate_ok=True, armed=self.flight.armed, mode="POSCTL",
                                landed_state=2)  # fmt: skip
@@ -91,7 +91,7 @@ def _fly(ap: FakeAp, log: FlightLog, seconds: float, armed: bool, outputs: bool)
         ap.counters.control_ticks += 1
         if outputs:
             u = (7.8, 0.01, -0.02, 0.0)
-            ap._last_out = ControlOutput(u, u, {"D_t_hat": (0.1, 0.2, 0.3), "W_norm": 1.5})
+            ap.last_output = ControlOutput(u, u, {"D_t_hat": (0.1, 0.2, 0.3), "W_norm": 1.5})
         log.on_tick(ap)
 
 
