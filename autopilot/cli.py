@@ -35,8 +35,20 @@ def _parser() -> argparse.ArgumentParser:
         "18570+i, sysid i+1, zenoh listen 7447+i; GCS traffic still to 14550 (default 0)",
     )
     p.add_argument("--plant", help="plant link (HIL), default udpout:127.0.0.1:4560+i")
-    p.add_argument("--gcs", default=wire.DEFAULT_GCS, help="ground-station link (%(default)s)")
+    p.add_argument(
+        "--gcs",
+        default=wire.DEFAULT_GCS,
+        help="ground-station link: udpout:/udpin:HOST:PORT, tcpin:HOST:PORT (a TCP server, up "
+        "to 4 clients), tcp:HOST:PORT or serial:/dev/ttyX:BAUD (%(default)s)",
+    )
     p.add_argument("--api", help="API link (MAVSDK), default udpout:127.0.0.1:14540+i; 'none'")
+    p.add_argument(
+        "--gcs-rate-bytes",
+        type=float,
+        help="stream budget of the GCS link, bytes/s (PX4's mavlink -r): radio rates scaled to "
+        "fit; default baud/20 on a serial link, none on UDP/TCP; 0: none",
+    )
+    p.add_argument("--api-rate-bytes", type=float, help="the same for the API link")
     p.add_argument("--gcs-bind", help="local GCS port other clients can talk to (18570+i)")
     p.add_argument("--api-bind", help="local API port (14580+i)")
     p.add_argument("--sysid", type=int, help="MAVLink system id 1..254 (i+1)")
@@ -134,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    why = _log_dir_problem(args.log_dir, args.log_rate)
+    why = _log_dir_problem(args.log_dir, args.log_rate) or _rate_bytes_problem(args)
     if why:
         print(f"autopilot: {why}", file=sys.stderr)
         return 2
@@ -165,6 +177,13 @@ def main(argv: list[str] | None = None) -> int:
         f"estimator {ap.estimator.name}, zenoh {'off' if telemetry is None else 'on'}",
         flush=True,
     )
+    for g in ap.gcs:
+        if g.plan is not None:  # a budgeted link (a radio): say what it carries
+            print(
+                f"autopilot: {g.link.name} link {g.link.url}: stream budget {g.data_rate:g} B/s, "
+                f"planned {g.plan.bytes_per_s:.0f} B/s (rates x{g.plan.mult:.2f})",
+                flush=True,
+            )
     try:
         ap.run(args.duration)
     finally:
@@ -172,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
             ap.flight_log.close(wait_s=2.0)
         ap.close()
         print(f"autopilot: stopped; {ap.counters.as_dict()}", flush=True)
+        for g in ap.gcs:
+            stats = getattr(g.link, "stats", None)  # stream links (stream_link.py)
+            if stats is not None:
+                print(f"autopilot: {g.link.name} link {json.dumps(stats())}", flush=True)
         if args.signing_key is not None or args.plant_signing_key is not None:
             from quadsil import signing
 
@@ -195,6 +218,14 @@ def _log_dir_problem(log_dir: Path | None, rate: float) -> str | None:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         return f"--log-dir {log_dir}: {e.strerror or e}"
+    return None
+
+
+def _rate_bytes_problem(args: argparse.Namespace) -> str | None:
+    for flag in ("gcs_rate_bytes", "api_rate_bytes"):
+        v = getattr(args, flag)
+        if v is not None and not 0.0 <= v < 1e9:  # NaN fails too
+            return f"--{flag.replace('_', '-')} must be >= 0 bytes/s (0: no budget), got {v}"
     return None
 
 
@@ -281,8 +312,10 @@ def build(args: argparse.Namespace):
     from autopilot.estimation.params import load_params as load_estimator_params
     from autopilot.flight.logic import FlightLogic
     from autopilot.loop import PLANT_MESSAGES, Autopilot
+    from autopilot.mavlink.budget import link_data_rate
     from autopilot.mavlink.gcs import GcsEndpoint
     from autopilot.mavlink.link import Link
+    from autopilot.mavlink.stream_link import StreamLink, is_stream_gcs_url
     from autopilot.mavlink.udp_server import UdpServerLink
     from autopilot.params import load_params
     from autopilot.telemetry import NullTelemetry, Telemetry, with_flags
@@ -314,9 +347,18 @@ def build(args: argparse.Namespace):
     plant.wanted = set(PLANT_MESSAGES | estimator.consumes)
     plant.fast = hilcodec.BY_ID  # the per-step HIL frames: struct, not pymavlink
     rates = {"LOCAL_POSITION_NED": s.local_position_hz, "ATTITUDE": s.attitude_hz}
+
+    def gcs_link(name: str, url: str, bind: str):
+        if is_stream_gcs_url(url):  # TCP server/client, serial: a byte stream
+            return StreamLink(url, args.sysid, 1, name)
+        return UdpServerLink(url, args.sysid, 1, name, _addr(bind))
+
     gcs = [
-        GcsEndpoint(UdpServerLink(url, args.sysid, 1, name, _addr(bind)), s.heartbeat_hz, rates)
-        for name, url, bind in (("gcs", args.gcs, args.gcs_bind), ("api", args.api, args.api_bind))
+        GcsEndpoint(gcs_link(name, url, bind), s.heartbeat_hz, rates, link_data_rate(url, budget))
+        for name, url, bind, budget in (
+            ("gcs", args.gcs, args.gcs_bind, args.gcs_rate_bytes),
+            ("api", args.api, args.api_bind, args.api_rate_bytes),
+        )
         if url and url.lower() != "none"
     ]
     if args.signing_key is not None:
@@ -377,6 +419,8 @@ def _wire_servers(ap, params, control_params) -> None:
 
     store.on_change(changed)
     ap.attach_params(ParamServer(store, flying=flying))
+    # A telemetry radio's RADIO_STATUS: its free buffer scales that link's streams (budget.py)
+    ap.router.on("RADIO_STATUS", lambda ep, msg, now: ep.radio_status(msg.txbuf, now))
 
     def home():
         h = ap.home

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pymavlink import mavutil
 
 from quadsil import mav, wire
+from quadsil.linkurl import mavutil_target
 
 GCS_LISTEN_DEFAULT = f"udpin:127.0.0.1:{wire.GCS_PORT}"
 VEHICLE_GCS_PORT = wire.GCS_BIND_PORT  # PX4 SITL: instance i answers ground stations on 18570 + i
@@ -123,7 +124,10 @@ def fallback_url(sysid: int) -> str:
 
 
 NETWORK_LINKS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
-LINK_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial device"
+LINK_FORMS = (
+    "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, serial:/dev/ttyX:BAUD "
+    "or a serial device"
+)
 
 
 def check_url(url: str) -> None:
@@ -131,6 +135,12 @@ def check_url(url: str) -> None:
     unrelated message: an unknown scheme, a missing host or a port outside 1..65535. Serial
     devices (/dev/..., COMn, with an optional ',BAUD') pass through unchecked."""
     if url.startswith("/dev/") or url.upper().startswith("COM"):
+        return
+    if url.startswith("serial:"):  # quadsil's spelling (quadsil/linkurl.py), as every program's
+        try:
+            mavutil_target(url)
+        except ValueError as e:
+            raise UsageError(f"bad link: {e}") from None
         return
     kind, _, rest = url.partition(":")
     if kind not in NETWORK_LINKS:
@@ -192,13 +202,15 @@ class VehicleLink:
         self.timeout_s = timeout_s
         self.target_system = sysid or 0
         self.target_component = MAV_COMP_ID_AUTOPILOT1
+        device, serial_kw = mavutil_target(self.url)  # serial:/dev/ttyX:BAUD -> device, baud
         try:
             self.conn = mavutil.mavlink_connection(
-                self.url,
+                device,
                 source_system=source_system,
                 source_component=source_component,
                 dialect="common",
                 **_tcp_options(self.url),
+                **serial_kw,
             )
         except (OSError, ValueError) as e:
             why = getattr(e, "strerror", None) or e

@@ -2,7 +2,8 @@
 
 Streams and heartbeats run on the wall clock (a ground station is a person's screen, whatever
 the simulation speed); every time stamp in them is the autopilot clock (simulation time in
-lockstep), as PX4 does.
+lockstep), as PX4 does. A link with a data rate (a telemetry radio: serial links by default)
+sends PX4's radio rates scaled to fit it (autopilot/mavlink/budget.py).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import struct
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.mavlink import streams
+from autopilot.mavlink import budget, streams
 from quadsil import mav, px4modes
 from quadsil.px4modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
@@ -77,17 +78,67 @@ class Rate:
         return True
 
 
-class GcsEndpoint:
-    """Streams, one-off messages, acks and status text on one link."""
+REPLAN_S = 1.0  # a budgeted link's rates are re-planned this often (radio timeout, signing)
 
-    def __init__(self, link: Any, heartbeat_hz: float = 1.0, rates: dict[str, float] | None = None):
+
+class GcsEndpoint:
+    """Streams, one-off messages, acks and status text on one link.
+
+    `data_rate` (bytes/s) gives the link a stream budget: the streams start from
+    budget.RADIO_HZ (PX4's radio mode) and are scaled to fit; None (UDP, TCP): the network
+    rates of streams.STREAMS, with `rates` overriding some of them, never scaled."""
+
+    def __init__(self, link: Any, heartbeat_hz: float = 1.0, rates: dict[str, float] | None = None,
+                 data_rate: float | None = None):  # fmt: skip
         self.link = link
         self.mav = link.mav
+        self.heartbeat_hz = heartbeat_hz
         self.heartbeat_rate = Rate(heartbeat_hz)
-        self.default_hz = {name: hz for name, (hz, _) in streams.STREAMS.items()}
-        self.default_hz.update(rates or {})
-        self.rates = {name: Rate(hz) for name, hz in self.default_hz.items()}
+        self.data_rate = data_rate
+        if data_rate is None:
+            self.default_hz = {name: hz for name, (hz, _) in streams.STREAMS.items()}
+            self.default_hz.update(rates or {})
+        else:
+            self.default_hz = dict(budget.RADIO_HZ)
+        self.requested_hz = dict(self.default_hz)  # SET_MESSAGE_INTERVAL changes these
+        self.hz = dict(self.default_hz)  # what is sent: requested, scaled to the budget
+        self.rates = {name: Rate(hz) for name, hz in self.hz.items()}
+        self.radio = budget.RadioThrottle()
+        self.plan: budget.Plan | None = None
+        self._next_plan_s = 0.0
+        self._tx_room = getattr(link, "tx_room", None)  # stream links only (stream_link.py)
+        self._flush = getattr(link, "flush", None)
         self.build_errors: dict[str, int] = {}
+        self.replan(0.0)
+
+    def replan(self, now_wall: float) -> None:
+        """Apply the requested rates, scaled to the budget; a stream whose rate changes
+        restarts on its new grid."""
+        self._next_plan_s = now_wall + REPLAN_S
+        if self.data_rate is None:
+            hz = self.requested_hz
+        else:
+            self.plan = budget.plan(
+                self.data_rate, self.requested_hz, self.heartbeat_hz,
+                signed=bool(self.mav.signing.sign_outgoing),
+                radio_mult=self.radio.factor(now_wall),
+            )  # fmt: skip
+            hz = self.plan.hz
+        for name, h in hz.items():
+            if h != self.hz.get(name):
+                self.hz[name] = h
+                self.rates[name].set(h)
+
+    def radio_status(self, txbuf_pct: int, now_wall: float) -> None:
+        """RADIO_STATUS from a radio on this link: its free buffer scales the streams."""
+        if self.data_rate is not None:
+            self.radio.update(int(txbuf_pct), now_wall)
+            self.replan(now_wall)
+
+    def can_send(self, nbytes: int) -> bool:
+        """Whether `nbytes` more go out now without waiting behind the line (bulk senders,
+        the parameter list, ask before each message); always on datagram links."""
+        return self._tx_room is None or self._tx_room() >= nbytes
 
     def heartbeat(self, ident: Identity) -> None:
         mode = px4modes.lookup(ident.mode)
@@ -100,11 +151,15 @@ class GcsEndpoint:
         )
 
     def streams(self, now_wall: float, ident: Identity, snap: streams.Snapshot) -> None:
+        if self.data_rate is not None and now_wall >= self._next_plan_s:
+            self.replan(now_wall)
         if self.heartbeat_rate.due(now_wall):
             self.heartbeat(ident)
         for name, rate in self.rates.items():
             if rate.due(now_wall):
                 self._build(name, streams.STREAMS[name][1], snap)
+        if self._flush is not None:
+            self._flush()  # a stream link's queues drain at the line's pace
 
     def _build(self, name: str, builder, snap: streams.Snapshot) -> None:
         # A value out of its field's range (a vehicle falling for minutes, a diverged
@@ -122,13 +177,15 @@ class GcsEndpoint:
         if name not in self.rates or not math.isfinite(interval_us):
             return False
         if interval_us == -1:
-            self.rates[name].set(0.0)
+            self.requested_hz[name] = 0.0
         elif interval_us == 0:
-            self.rates[name].set(self.default_hz[name])
+            self.requested_hz[name] = self.default_hz[name]
         elif interval_us > 0:
-            self.rates[name].set(1e6 / interval_us)
+            self.requested_hz[name] = 1e6 / interval_us
         else:
             return False
+        self.hz[name] = math.nan  # applied anew even at the same rate (PX4 restarts it)
+        self.replan(self._next_plan_s - REPLAN_S)
         return True
 
     def request(self, msg_id: int, snap: streams.Snapshot) -> bool:

@@ -3,7 +3,8 @@ PARAM_* server (PX4 behaviour).
 
 Protocol choices (docs/parameters.md says the same):
 - PARAM_REQUEST_LIST streams every parameter, paced by `tick()` at `rate_hz` (not one burst,
-  which would overrun a UDP socket buffer or a radio).
+  which would overrun a UDP socket buffer or a radio), and on a serial link no faster than
+  the line takes them (`Endpoint.can_send`).
 - PARAM_REQUEST_READ by index (param_index >= 0) or by name (param_index = -1).
 - PARAM_SET is always answered with PARAM_VALUE: the new value, or the unchanged old value
   when refused (plus a STATUSTEXT with the reason). An unknown name gets only a STATUSTEXT (a
@@ -45,6 +46,8 @@ class Endpoint(Protocol):
     mav: Any
 
     def statustext(self, severity: int, text: str) -> None: ...
+
+    def can_send(self, nbytes: int) -> bool: ...
 
 
 class ParamStore:
@@ -190,6 +193,9 @@ class ParamStore:
         return problems
 
 
+PARAM_VALUE_BYTES = 37 + 13  # a PARAM_VALUE frame (header and CRC 12 + 25), signed
+
+
 class _ListStream:
     """One PARAM_REQUEST_LIST answer in progress, to one endpoint."""
 
@@ -242,7 +248,12 @@ class ParamServer:
             if s.next_due is None or s.next_due < now_wall_s - 0.1:
                 s.next_due = now_wall_s  # start, or resume after a stall without a burst
             sent = 0
-            while s.next_due <= now_wall_s and sent < self.MAX_PER_TICK:
+            # ... and no faster than the link carries them (a radio: gcs.GcsEndpoint.can_send)
+            while (
+                s.next_due <= now_wall_s
+                and sent < self.MAX_PER_TICK
+                and s.ep.can_send(PARAM_VALUE_BYTES)
+            ):
                 self.send_value(s.ep, s.next_index)
                 s.next_index += 1
                 s.next_due += self.period_s

@@ -107,9 +107,9 @@ def main_options(
     link: Annotated[
         str,
         typer.Option(
-            help="MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a "
-            "serial device. If the default port is taken by another gs, falls back to the "
-            "vehicle's own GCS port (udpout, 127.0.0.1, 18570 + sysid - 1).",
+            help="MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or "
+            "serial:/dev/ttyX:BAUD (or a bare device). If the default port is taken by another "
+            "gs, falls back to the vehicle's own GCS port (udpout, 127.0.0.1, 18570 + sysid - 1).",
             envvar="GS_LINK",
         ),
     ] = GCS_LISTEN_DEFAULT,

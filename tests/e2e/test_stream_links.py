@@ -9,20 +9,17 @@ seconds: every step answered (lockstep holds), nothing malformed; nothing re-sen
 from __future__ import annotations
 
 import json
-import os
-import select
 import signal
 import subprocess
 import sys
-import threading
 import time
-import tty
 from pathlib import Path
 
 import pytest
 
 from quadsil import supervise
 from tests.conftest import free_tcp_port
+from tests.support.ptypair import PtyPair
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
@@ -67,45 +64,6 @@ def check(stats: dict, resends_max: int = 0) -> None:
 def test_plant_link_over_tcp():
     port = free_tcp_port()
     check(fly(f"tcpin:127.0.0.1:{port}", f"tcp:127.0.0.1:{port}"))
-
-
-class PtyPair:
-    """Two pseudo-terminals joined back to back (what socat's pty,raw pty,raw gives): bytes
-    written to one slave come out of the other. Each chunk is forwarded in two writes, so
-    frames split across reads on both sides."""
-
-    def __init__(self) -> None:
-        self.a_master, a_slave = os.openpty()
-        self.b_master, b_slave = os.openpty()
-        for fd in (a_slave, b_slave):
-            tty.setraw(fd)
-        self.a_name, self.b_name = os.ttyname(a_slave), os.ttyname(b_slave)
-        self._slaves = (a_slave, b_slave)  # kept open so the masters never see EOF
-        self.forwarded = 0
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        peer = {self.a_master: self.b_master, self.b_master: self.a_master}
-        while not self._stop:
-            r, _, _ = select.select(list(peer), [], [], 0.1)
-            for fd in r:
-                try:
-                    data = os.read(fd, 4096)
-                except OSError:
-                    continue
-                half = max(1, len(data) // 2)
-                for part in (data[:half], data[half:]):
-                    if part:
-                        os.write(peer[fd], part)
-                self.forwarded += len(data)
-
-    def close(self) -> None:
-        self._stop = True
-        self._thread.join(2)
-        for fd in (self.a_master, self.b_master, *self._slaves):
-            os.close(fd)
 
 
 def test_plant_link_over_a_serial_pair_at_921600_baud():
