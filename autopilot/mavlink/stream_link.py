@@ -31,7 +31,6 @@ import os
 import select
 import socket
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +38,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from autopilot.mavlink.udp_server import UdpServerLink
 from quadsil.linkurl import mavutil_target
 
 __all__ = ["StreamLink", "is_stream_gcs_url"]
@@ -299,14 +299,9 @@ class StreamLink:
         return good
 
     # --- sending ------------------------------------------------------------------------
-    @contextlib.contextmanager
-    def only(self, addr: Addr | None) -> Iterator[None]:
-        """Within the block, send to the peer `addr` alone (a reply to one client)."""
-        prev, self._only = self._only, addr
-        try:
-            yield
-        finally:
-            self._only = prev
+    # Within the block, send to the peer `addr` alone (a reply to one client): the UDP
+    # link's own context manager, on this link's `_only`.
+    only = UdpServerLink.only
 
     def queue_frame(self, frame: bytes) -> None:
         """One packed frame to every peer (or the `only` one): queued whole, then flushed."""

@@ -122,3 +122,11 @@ def test_the_budget_table_in_the_doc_is_the_code() -> None:
             assert net == hz(NETWORK_HZ[name]), name
     p = budget.plan(2880, budget.RADIO_HZ, 1.0)
     assert f"{p.bytes_per_s:.0f} B/s" in DOC
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "inf"])
+def test_a_bad_rate_budget_is_refused_before_anything_starts(value, capsys) -> None:
+    from autopilot import cli
+
+    assert cli.main(["--gcs-rate-bytes", value, "--no-zenoh"]) == 2
+    assert "--gcs-rate-bytes must be >= 0" in capsys.readouterr().err
