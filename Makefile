@@ -5,7 +5,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint demo paper sweep tune bench soak clean
+.PHONY: venv test lint demo paper compare sweep tune bench soak clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,14 @@ demo: $(STAMP)
 
 paper: $(STAMP)
 	MAVLINK20=1 $(PY) -m experiments.paper --out results/paper
+
+# The paper's scenario through the processes: quadsil's ft, pid, smc and PX4 SITL on simplant
+# (PX4 from $$QUADSIL_PEERS or ../shared/peers, instance COMPARE_INSTANCE; skipped without it):
+# results/compare/{metrics.json, table.md, *.png}. docs/controller.md, "PX4 in the comparison".
+COMPARE_INSTANCE ?= 3
+COMPARE_ARGS ?= --px4-tuned
+compare: $(STAMP)
+	MAVLINK20=1 $(PY) -m experiments.compare --out results/compare --instance $(COMPARE_INSTANCE) $(COMPARE_ARGS)
 
 # Every controller over N seeded random scenarios on dask (local cluster; SCHEDULER=tcp://h:8786
 # for a remote one): results/sweep/{summary.json, boxplots.png}. Run before `make paper`.

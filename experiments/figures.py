@@ -13,12 +13,15 @@ import numpy as np
 
 from experiments.closed_loop import RunResult
 
-COLORS = {"ft": "tab:blue", "ft_tuned": "tab:purple", "pid": "tab:orange", "smc": "tab:green"}
+COLORS = {"ft": "tab:blue", "ft_tuned": "tab:purple", "pid": "tab:orange", "smc": "tab:green",
+          "px4": "tab:red", "px4_tuned": "tab:brown"}
 LABELS = {
     "ft": "finite-time (paper gains)",
     "ft_tuned": "finite-time (tuned)",
     "pid": "PID (gains.toml [pid])",
     "smc": "SMC (gains.toml [smc])",
+    "px4": "PX4 (default gains)",
+    "px4_tuned": "PX4 (tuned gains)",
 }
 
 

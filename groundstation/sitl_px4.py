@@ -202,7 +202,7 @@ class Px4Sitl:
                 Child("simplant", cfg.simplant_args(), cfg.python, cfg.log_dir / "simplant.log")
             )
             self._wait_plant_listening(10.0)
-            work = cfg.log_dir / "px4"
+            work = (cfg.log_dir / "px4").resolve()  # PX4 runs in it: argv must not be relative
             work.mkdir(exist_ok=True)
             exe = px4_executable(peers, work)
             argv = [str(exe), "-d", "-i", str(cfg.instance), str(peers / "px4" / "etc")]

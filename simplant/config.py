@@ -216,6 +216,10 @@ class DisturbanceParams:
     gust_components: int = field(
         default=6, metadata=spec(min=1, max=64, doc="gust: sinusoids per axis")
     )
+    start_s: float = field(
+        default=0.0,
+        metadata=_nonneg("s", "zero before this plant time, then D(t - start_s): any model"),
+    )
 
     def sinusoid_axes(self) -> tuple[tuple[Vec3, Vec3, Vec3], tuple[Vec3, Vec3, Vec3]]:
         """model "paper": ((A, w, phase) of D_t, (A, w, phase) of D_tau), each a 3-vector,

@@ -8,6 +8,7 @@ Delta(eta) depend on the state and live in `simplant.model`.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -80,10 +81,27 @@ class GustDisturbance:
         return self._amp.copy(), self._omega.copy(), self._phase.copy()
 
 
+class DelayedDisturbance:
+    """Zero before `start_s` of plant time, then `inner(t - start_s)`: the disturbance of a
+    scenario whose vehicle must first take off calm (the paper's, flown by PX4 in `make
+    compare`), meeting it in its own phase when the run proper starts."""
+
+    def __init__(self, inner: DisturbanceFn, start_s: float) -> None:
+        self._inner, self._start = inner, start_s
+
+    def __call__(self, t_s: float) -> tuple[Vec3, Vec3]:
+        if t_s < self._start:
+            return ZERO3, ZERO3
+        return self._inner(t_s - self._start)
+
+
 def make_disturbance(p: DisturbanceParams, rng: np.random.Generator) -> DisturbanceFn | None:
     """The disturbance function of a scenario, or None when it is off."""
     if p.model == "off":
         return None
+    if p.start_s > 0.0:
+        inner = make_disturbance(replace(p, start_s=0.0), rng)
+        return None if inner is None else DelayedDisturbance(inner, p.start_s)
     if p.model == "paper":
         return PaperDisturbance(p)
     if p.model == "constant":

@@ -1,7 +1,7 @@
 """One set of scenarios, four vehicles: quadsil's autopilot holds to PX4's observable behaviour.
 
 Targets: (a) quadsil (`gs sitl` stack: simplant + autopilot, lockstep), (b) PX4 SITL with its
-own physics (SIH), (c) PX4 on simplant (skipped until `gs sitl --autopilot px4` exists),
+own physics (SIH), (c) PX4 on simplant (`gs sitl --autopilot px4`'s launcher, lockstep),
 (d) ArduCopter SITL. Each is booted once for the module; the same checks run on all:
 HEARTBEAT and SYS_STATUS fields, COMMAND_ACK for an unsupported command, PARAM_VALUE
 semantics, the mission protocol, message intervals, arming refused and accepted, take-off
@@ -111,6 +111,19 @@ def _quadsil(tmp: Path) -> Iterator[Target]:
         yield Target(QUADSIL, url, 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
 
 
+def _px4_simplant(tmp: Path) -> Iterator[Target]:
+    """PX4 SITL on simplant (`gs sitl --autopilot px4`'s launcher), lockstep, ground start.
+    It shares PX4 SIH's instance: `target` is a module-scoped parametrised fixture, so pytest
+    tears one target down before it sets up the next (only one holds the ports at a time)."""
+    from groundstation.sitl_px4 import Px4Sitl, Px4SitlConfig
+
+    cfg = Px4SitlConfig(instance=peers.INSTANCES["px4_differential"], log_dir=tmp / "logs",
+                        peers=peers.require_px4(), speed_factor="max", seed=4)  # fmt: skip
+    with Px4Sitl(cfg) as sitl:
+        sitl.wait_ready(60.0)
+        yield Target(PX4_SIMPLANT, cfg.api_url, 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
+
+
 @pytest.fixture(scope="module")
 def target(request, tmp_path_factory) -> Iterator[Target]:
     name = request.param
@@ -125,7 +138,8 @@ def target(request, tmp_path_factory) -> Iterator[Target]:
         cm.__enter__()
         t = Target(PX4_SIH, f"udpin:127.0.0.1:{14540 + i}", 12, ("MIS_TAKEOFF_ALT", 2.5, 4.0))
     elif name == PX4_SIMPLANT:
-        pytest.skip("PX4 on simplant: `gs sitl --autopilot px4` (px4-plant) is not there yet")
+        gen = _px4_simplant(tmp)
+        t = next(gen)
     else:
         i = peers.INSTANCES["arducopter_differential"]
         gen = None

@@ -18,17 +18,17 @@ import math
 
 import pytest
 
+from experiments.px4_offboard import Setpoint, fly_reference, take_off
 from groundstation.sitl_px4 import Px4Sitl, Px4SitlConfig
 from tests.e2e.test_px4_simplant import Truth
 from tests.peers import INSTANCES, require_px4
-from tests.px4_client import Px4Client, mavlink
+from tests.px4_client import Px4Client
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.timeout(240)]
 
 INSTANCE = INSTANCES["px4_simplant_offboard"]
 Z0_M = 7.0
 DURATION_S = 20.0
-POS_VEL_ACC = 0b0000_1100_0000_0000  # use x y z, vx vy vz, ax ay az; ignore yaw, yaw rate
 
 
 def reference_ned(t: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
@@ -43,50 +43,16 @@ def offboard(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("px4_offboard")
     cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, speed_factor="max", seed=2,
                         params={"MIS_TAKEOFF_ALT": str(Z0_M)})  # fmt: skip
-    flown: list[tuple[float, float]] = []  # (PX4 time s, reference time s)
     with Px4Sitl(cfg) as sitl:
         sitl.wait_ready(60.0)
         c = Px4Client(cfg.api_url)
-        state = {"t0": None}
-
-        def stream(msg):
-            if msg.get_type() != "LOCAL_POSITION_NED":
-                return
-            t = msg.time_boot_ms * 1e-3
-            if state["t0"] is None:  # hold the start point still until the reference starts
-                p, v, a = reference_ned(0.0)[0], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-            else:
-                p, v, a = reference_ned(min(DURATION_S, t - state["t0"]))
-            tau = None if state["t0"] is None else min(DURATION_S, t - state["t0"])
-            c.m.mav.set_position_target_local_ned_send(
-                msg.time_boot_ms, c.sysid, 1, mavlink.MAV_FRAME_LOCAL_NED, POS_VEL_ACC,
-                *p, *v, *a, 0.0, 0.0,
-            )  # fmt: skip
-            if tau is not None:
-                flown.append((t, tau))
-
         try:
-            c.wait(lambda: c.sysid, 20, "PX4's heartbeat")
-            c.wait(lambda: c.acks.get(mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == 0, 30,
-                   "arming in TAKEOFF", every=lambda: (c.set_mode("TAKEOFF"), c.arm()),
-                   every_s=2.0)  # fmt: skip
-            c.wait(lambda: c.mode_is("TAKEOFF"), 20, "PX4 in TAKEOFF")
-            c.wait(lambda: c.mode_is("LOITER"), 60, f"take-off to {Z0_M} m")
-            c.on_message = stream  # setpoints flow before the switch, as PX4 requires
-            c.wait(lambda: c.mode_is("OFFBOARD"), 20, "OFFBOARD",
-                   every=lambda: c.set_mode("OFFBOARD"), every_s=1.0)  # fmt: skip
-
-            def at_start():
-                p = c.ned()
-                return p and math.dist(p, reference_ned(0.0)[0]) < 0.3
-
-            c.wait(at_start, 30, "the reference's start point")
-            state["t0"] = c.last["LOCAL_POSITION_NED"].time_boot_ms * 1e-3
-            c.wait(lambda: flown and flown[-1][1] >= DURATION_S, 60, "the 20 s reference")
-            c.on_message = None
+            take_off(c)
+            run = fly_reference(c, lambda tau: Setpoint(*reference_ned(tau)), DURATION_S)
             c.set_mode("LAND")
         finally:
             c.close()
+    flown = run.flown
     truth = Truth(log_dir / "plant.csv")
     err, tilt = [], []
     for t, tau in flown:

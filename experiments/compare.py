@@ -1,0 +1,207 @@
+"""`make compare`: the paper's scenario through the real processes, quadsil's three control
+laws and PX4 side by side, on the same plant (simplant), sensors, link and vehicle.
+
+    python -m experiments.compare --out results/compare [--instance 3] [--estimator ekf]
+
+- `ft`, `pid`, `smc`: simplant + quadsil's autopilot (`--controller`), lockstep over UDP, the
+  paper's scenario (air start at xi_0, `scenarios/paper.toml`), on the autopilot's
+  sensor-based estimator by default (`--estimator truth`: on ground truth, as `make paper`).
+- `px4`: simplant + PX4 SITL (EKF2, its cascaded controllers, default gains on the vehicle's
+  px4/quad_x.params), offboard position + velocity + acceleration setpoints of the same
+  reference (experiments/compare_px4.py: ground start, take-off to xi_0, then the paper's run).
+  `px4_tuned` with `--px4-tuned` (compare_px4.PX4_TUNED: which gains and why).
+
+Writes `metrics.json` (one entry per run: the metrics of experiments.metrics.flight_metrics
+over the paper's windows, plus how it was flown), `table.md` and the paper-style figures
+(experiments.figures) with every run. Where PX4 (or a baseline) wins, the table says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autopilot.trajectory import make_trajectory
+from experiments.closed_loop import RunResult
+from experiments.sil import SilRun, run_scenario_sil, tracking_metrics
+
+QUADSIL = ("ft", "pid", "smc")
+METRIC_ROWS = (  # key, label, scale, format, better
+    ("rms_position_error_m", "RMS position error, t in [5, 20] s", 100.0, "{:.2f} cm", "min"),
+    ("max_position_error_m", "max position error, t in [10, 20] s", 100.0, "{:.2f} cm", "min"),
+    ("settling_time_s", "settling time into 0.1 m", 1.0, "{:.2f} s", "min"),
+    ("max_tilt_deg", "max tilt", 1.0, "{:.1f} deg", "min"),
+    ("thrust_saturated_fraction", "thrust at its 9 N limit (periods)", 100.0, "{:.1f} %", "min"),
+    ("altitude_loss_m", "altitude loss", 1.0, "{:.3f} m", "min"),
+    ("diverged", "diverged", None, "{}", None),
+)
+SETUP_ROWS = (("autopilot", "autopilot"), ("gains", "gains"), ("estimator", "state from"),
+              ("actuators", "actuators"), ("rate_hz", "HIL rate [Hz]"))  # fmt: skip
+
+
+def run_result(name: str, log: dict[str, np.ndarray], traj: Any, meta: dict) -> RunResult:
+    """A plant log (simplant's --log columns, time from the reference's 0) as a RunResult, so
+    the paper's figures (experiments.figures) draw it; what a log lacks is zero."""
+    t = log["t_s"]
+    n = t.size
+    refs = [traj.sample(float(x)) for x in t]
+    z3 = np.zeros((n, 3))
+    cols = lambda *k: np.column_stack([log[c] for c in k])  # noqa: E731
+    return RunResult(
+        name=name, dt_s=float(t[1] - t[0]) if n > 1 else 0.0, t_s=t,
+        position_m=cols("x_m", "y_m", "z_m"), velocity_mps=cols("vx_mps", "vy_mps", "vz_mps"),
+        euler_rad=cols("phi_rad", "theta_rad", "psi_rad"), euler_rate_radps=z3,
+        ref_position_m=np.array([r.position_m for r in refs]),
+        ref_velocity_mps=np.array([r.velocity_mps for r in refs]),
+        ref_yaw_rad=np.array([r.yaw_rad for r in refs]),
+        u_commanded=cols("u1_cmd", "u2_cmd", "u3_cmd", "u4_cmd"),
+        u_applied=cols("u1_app", "u2_app", "u3_app", "u4_app"),
+        lumped_t_mps2=z3, lumped_tau_radps2=z3, meta=meta,
+    )  # fmt: skip
+
+
+def quadsil_run(name: str, estimator: str, rate_hz: float) -> tuple[dict, RunResult]:
+    """One of quadsil's laws through simplant + autopilot on the paper's scenario."""
+    run, m = run_scenario_sil("paper", controller=name, estimator=estimator, rate_hz=rate_hz)
+    m.update(autopilot="quadsil", gains=f"gains.toml [{name}]" if name != "ft" else
+             "the paper's (gains.toml [ft])", estimator={"ekf": "quadsil EKF (sensors)",
+             "truth": "ground truth"}[estimator], actuators="wrench (u1..u4)", rate_hz=rate_hz,
+             wall_s=run.wall_s)  # fmt: skip
+    meta = {"scenario": "paper", "thrust_max_n": 9.0, "moment_max": 8.0}
+    return m, run_result(name, run.log, make_trajectory("paper"), meta)
+
+
+def px4_run(name: str, out: Path, instance: int, params: dict[str, str]) -> tuple[dict, RunResult]:
+    """PX4 on simplant through the same reference (experiments.compare_px4)."""
+    from experiments.compare_px4 import fly_px4_paper
+
+    r = fly_px4_paper(out / f"{name}_run", instance=instance, params=params)
+    traj = make_trajectory("paper")
+    m = tracking_metrics(SilRun(r.log, r.wall_s, r.plant_output, ""), traj, 9.0)
+    m.update(autopilot="PX4 SITL (none_iris)",
+             gains="PX4 defaults" if not params else "tuned: " + ", ".join(
+                 f"{k}={v}" for k, v in params.items()),
+             estimator="PX4 EKF2 (sensors)", actuators="quad_x motors (px4/quad_x.params)",
+             rate_hz=250.0, wall_s=r.wall_s, px4_estimate_error_rms_m=r.estimate_error_rms_m,
+             px4_origin_offset_m=r.origin_offset_m)  # fmt: skip
+    meta = {"scenario": "paper_px4", "thrust_max_n": 9.0, "moment_max": 8.0}
+    return m, run_result(name, r.log, traj, meta)
+
+
+def _fmt(v: Any, scale: float | None, fmt: str) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    if isinstance(v, bool) or scale is None:
+        return str(v)
+    return fmt.format(v * scale)
+
+
+def render_table(metrics: dict[str, dict]) -> str:
+    """The comparison as markdown: setup rows, then the metrics with the best of the runs
+    that did not diverge in bold, then one line per metric that PX4 or a baseline wins."""
+    names = [n for n in metrics if "skipped" not in metrics[n]]
+    lines = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label in SETUP_ROWS:
+        lines.append(f"| {label} | " + " | ".join(str(metrics[n].get(key, "")) for n in names)
+                     + " |")  # fmt: skip
+    wins: dict[str, str] = {}
+    flying = [n for n in names if not metrics[n].get("diverged")]
+    for key, label, scale, fmt, better in METRIC_ROWS:
+        cells = [_fmt(metrics[n].get(key), scale, fmt) for n in names]
+        vals = {n: metrics[n].get(key) for n in flying}
+        if better and vals and all(isinstance(v, int | float) for v in vals.values()):
+            best = min(vals, key=lambda n: vals[n])
+            cells[names.index(best)] = f"**{cells[names.index(best)]}**"
+            wins[key] = best
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    notes = [f"- `{n}` was not run: {metrics[n]['skipped']}" for n in metrics
+             if "skipped" in metrics[n]]  # fmt: skip
+    notes += [f"- `{n}` diverged (error above 1 m after 5 s, or non-finite)." for n in names
+              if metrics[n].get("diverged")]  # fmt: skip
+    label = {k: lab for k, lab, *_ in METRIC_ROWS}
+    notes += [f"- {label[k]}: best is `{w}`, not the finite-time law." for k, w in wins.items()
+              if w != "ft"]  # fmt: skip
+    return text + ("\n" + "\n".join(notes) + "\n" if notes else "")
+
+
+def run_compare(out: Path, names: list[str], instance: int, estimator: str, rate_hz: float,
+                px4_tuned: dict[str, str] | None = None) -> dict[str, dict]:  # fmt: skip
+    """Every run in `names`; metrics.json, table.md and the figures into `out`."""
+    from experiments import figures
+    from experiments.compare_px4 import PX4_TUNED
+    from groundstation.sitl_px4 import Px4Missing, find_peers
+
+    out.mkdir(parents=True, exist_ok=True)
+    metrics: dict[str, dict] = {}
+    runs: dict[str, RunResult] = {}
+    for name in names:
+        print(f"compare: {name} ...", flush=True)
+        if name in QUADSIL:
+            metrics[name], runs[name] = quadsil_run(name, estimator, rate_hz)
+        else:
+            try:
+                find_peers()
+            except Px4Missing as e:
+                metrics[name] = {"skipped": str(e)}
+                continue
+            params = {} if name == "px4" else (px4_tuned or PX4_TUNED)
+            try:
+                metrics[name], runs[name] = px4_run(name, out, instance, params)
+            except (RuntimeError, AssertionError) as e:  # PX4 never got to the reference
+                metrics[name] = {"skipped": f"PX4 run failed: {e}"}
+                continue
+        m = metrics[name]
+        print(f"compare: {name}: RMS {_fmt(m['rms_position_error_m'], 100, '{:.2f} cm')}, "
+              f"diverged {m['diverged']}, {m['wall_s']:.0f} s wall", flush=True)  # fmt: skip
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json) + "\n")
+    (out / "table.md").write_text(render_table(metrics))
+    if runs:
+        figures.all_figures(runs, out)
+    return metrics
+
+
+def _json(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not JSON: {v!r}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--out", type=Path, default=Path("results/compare"))
+    ap.add_argument("--only", default="ft,pid,smc,px4", help="comma-separated runs")
+    ap.add_argument("--px4-tuned", action="store_true", help="also PX4 on tuned gains")
+    ap.add_argument("--instance", type=int, default=3, help="PX4 instance (ports + I)")
+    ap.add_argument("--estimator", choices=("ekf", "truth"), default="ekf",
+                    help="quadsil's state: its EKF on simplant's sensors (as PX4) or truth")
+    ap.add_argument("--rate", type=float, default=1000.0, help="quadsil's HIL rate, Hz")
+    a = ap.parse_args(argv)
+    names = [n.strip() for n in a.only.split(",") if n.strip()]
+    if a.px4_tuned and "px4_tuned" not in names:
+        names.append("px4_tuned")
+    bad = [n for n in names if n not in (*QUADSIL, "px4", "px4_tuned")]
+    if bad:
+        print(f"experiments.compare: unknown run(s) {bad}", file=sys.stderr)
+        return 2
+    if not 0 <= a.instance <= 9:
+        print(f"experiments.compare: --instance {a.instance}: PX4 takes 0..9", file=sys.stderr)
+        return 2
+    try:
+        run_compare(a.out, names, a.instance, a.estimator, a.rate)
+    except RuntimeError as e:
+        print(f"experiments.compare: {e}", file=sys.stderr)
+        return 1
+    print((a.out / "table.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
