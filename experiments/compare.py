@@ -39,10 +39,30 @@ METRIC_ROWS = (  # key, label, scale, format, better
     ("max_tilt_deg", "max tilt", 1.0, "{:.1f} deg", "min"),
     ("thrust_saturated_fraction", "thrust at its 9 N limit (periods)", 100.0, "{:.1f} %", "min"),
     ("altitude_loss_m", "altitude loss", 1.0, "{:.3f} m", "min"),
+    ("quad_x_feasible_fraction", "wrench within the quad-x motors' reach, t >= 5 s", 100.0,
+     "{:.0f} %", None),
     ("diverged", "diverged", None, "{}", None),
 )
 SETUP_ROWS = (("autopilot", "autopilot"), ("gains", "gains"), ("estimator", "state from"),
               ("actuators", "actuators"), ("rate_hz", "HIL rate [Hz]"))  # fmt: skip
+
+
+def quad_x_feasible_fraction(u_applied: np.ndarray, vehicle: str = "quad_x") -> float:
+    """Fraction of periods whose applied wrench (u1 N, u2..u4; rows) the quad-x motors of
+    `vehicle` could produce, every motor's thrust within [0, motor_thrust_max_n]: how much of
+    a wrench-driven run (quadsil's link grants moments independent of the thrust, up to 8)
+    a real quad x of the same body could fly. PX4 drives those motors: 1 by construction."""
+    from simplant.config import load_vehicle
+    from simplant.motors import quad_x_rotors, wrench_from_thrusts
+
+    v = load_vehicle(vehicle)
+    a = v.actuators
+    rotors = quad_x_rotors(v.arm_length_m, a.yaw_moment_m)
+    b = np.array([wrench_from_thrusts(np.eye(4)[i], rotors, v.arm_length_m) for i in range(4)]).T
+    thrusts = np.asarray(u_applied, dtype=float) @ np.linalg.inv(b).T
+    tol = 1e-6 * a.motor_thrust_max_n
+    ok = np.all((thrusts >= -tol) & (thrusts <= a.motor_thrust_max_n + tol), axis=1)
+    return float(np.mean(ok)) if ok.size else math.nan
 
 
 def run_result(name: str, log: dict[str, np.ndarray], traj: Any, meta: dict) -> RunResult:
@@ -74,7 +94,9 @@ def quadsil_run(name: str, estimator: str, rate_hz: float) -> tuple[dict, RunRes
              "truth": "ground truth"}[estimator], actuators="wrench (u1..u4)", rate_hz=rate_hz,
              wall_s=run.wall_s)  # fmt: skip
     meta = {"scenario": "paper", "thrust_max_n": 9.0, "moment_max": 8.0}
-    return m, run_result(name, run.log, make_trajectory("paper"), meta)
+    r = run_result(name, run.log, make_trajectory("paper"), meta)
+    m["quad_x_feasible_fraction"] = quad_x_feasible_fraction(r.u_applied[r.t_s >= 5.0])
+    return m, r
 
 
 def px4_run(name: str, out: Path, instance: int, params: dict[str, str]) -> tuple[dict, RunResult]:
@@ -89,7 +111,7 @@ def px4_run(name: str, out: Path, instance: int, params: dict[str, str]) -> tupl
                  f"{k}={v}" for k, v in params.items()),
              estimator="PX4 EKF2 (sensors)", actuators="quad_x motors (px4/quad_x.params)",
              rate_hz=250.0, wall_s=r.wall_s, px4_estimate_error_rms_m=r.estimate_error_rms_m,
-             px4_origin_offset_m=r.origin_offset_m)  # fmt: skip
+             px4_origin_offset_m=r.origin_offset_m, quad_x_feasible_fraction=1.0)  # fmt: skip
     meta = {"scenario": "paper_px4", "thrust_max_n": 9.0, "moment_max": 8.0}
     return m, run_result(name, r.log, traj, meta)
 

@@ -255,9 +255,15 @@ def test_arming_refused_in_land_mode(target: Target) -> None:
     else:
         assert res.ok
         commands.wait_mode(lk, land, 5.0)
-        arm = lk.command_long(400, [1])
-        assert not arm.ok and arm.texts, arm.describe()  # refused, with a reason
-        commands.set_mode(lk, d.hold_mode)
+        try:
+            arm = lk.command_long(400, [1])
+            assert not arm.ok, arm.describe()
+            # with a reason: PX4 may send its STATUSTEXT just after the COMMAND_ACK (seen on
+            # simplant in lockstep), so it is looked for a moment longer
+            why = arm.texts or lk.wait_for(lambda m: "rming" in m.text, "STATUSTEXT", 3.0)
+            assert why, f"{arm.describe()}: refused without a reason"
+        finally:  # leave LAND whatever happened: the next tests arm
+            commands.set_mode(lk, d.hold_mode)
     assert not commands.is_armed(lk.wait_heartbeat())
 
 

@@ -99,3 +99,15 @@ def test_paper_px4_is_the_papers_scenario_with_its_disturbance_from_30_s():
     for tau in (0.0, 1.3, 4.0):
         assert np.allclose(d(30.0 + tau), p(tau), rtol=0, atol=1e-12)
     assert np.max(np.abs(d(31.3))) > 3.0  # and it is on (4 sin 1.3 rad/s^2)
+
+
+def test_a_wrench_is_within_the_motors_reach_or_not():
+    """Hover (7.85 N, no moment) is; hover with the yaw moment the paper's D_tau,psi needs
+    (J 4 rad/s^2 = 0.063 N m, more than 0.05 x 4 x (2.25 - 7.85 / 4) = 0.0575) is not, nor a
+    thrust above 4 x 2.25 N; 9 N with no moment is the limit itself."""
+    from experiments.compare import quad_x_feasible_fraction
+
+    u = np.array([[7.85, 0, 0, 0], [7.85, 0, 0, 0.063], [9.2, 0, 0, 0], [9.0, 0, 0, 0],
+                  [7.85, 0.2, -0.2, 0.01]])  # fmt: skip
+    assert quad_x_feasible_fraction(u) == pytest.approx(3 / 5)
+    assert quad_x_feasible_fraction(u[1:3]) == 0.0
