@@ -41,11 +41,13 @@ paper: $(STAMP)
 
 # The paper's scenario through the processes: quadsil's ft, pid, smc and PX4 SITL on simplant
 # (PX4 from $$QUADSIL_PEERS or ../shared/peers, instance COMPARE_INSTANCE; skipped without it):
-# results/compare/{metrics.json, table.md, *.png}. docs/controller.md, "PX4 in the comparison".
+# results/compare/{metrics.json, table.md, *.png}, the same without disturbances in
+# results/compare/calm/. docs/controller.md, "PX4 in the comparison".
 COMPARE_INSTANCE ?= 3
 COMPARE_ARGS ?= --px4-tuned
 compare: $(STAMP)
 	MAVLINK20=1 $(PY) -m experiments.compare --out results/compare --instance $(COMPARE_INSTANCE) $(COMPARE_ARGS)
+	MAVLINK20=1 $(PY) -m experiments.compare --out results/compare/calm --scenario calm --instance $(COMPARE_INSTANCE) $(COMPARE_ARGS)
 
 # Every controller over N seeded random scenarios on dask (local cluster; SCHEDULER=tcp://h:8786
 # for a remote one): results/sweep/{summary.json, boxplots.png}. Run before `make paper`.

@@ -4,7 +4,8 @@ laws and PX4 side by side, on the same plant (simplant), sensors, link and vehic
     python -m experiments.compare --out results/compare [--instance 3] [--estimator ekf]
 
 - `ft`, `pid`, `smc`: simplant + quadsil's autopilot (`--controller`), lockstep over UDP, the
-  paper's scenario (air start at xi_0, `scenarios/paper.toml`), on the autopilot's
+  paper's scenario (air start at xi_0, `scenarios/paper.toml`; `--scenario calm`: the same
+  without disturbances, `scenarios/paper_calm.toml`), on the autopilot's
   sensor-based estimator by default (`--estimator truth`: on ground truth, as `make paper`).
 - `px4`: simplant + PX4 SITL (EKF2, its cascaded controllers, default gains on the vehicle's
   px4/quad_x.params), offboard position + velocity + acceleration setpoints of the same
@@ -32,6 +33,12 @@ from experiments.closed_loop import RunResult
 from experiments.sil import SilRun, run_scenario_sil, tracking_metrics
 
 QUADSIL = ("ft", "pid", "smc")
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+# --scenario: (quadsil's scenario, PX4's: the same with a ground start, see compare_px4)
+VARIANTS = {
+    "paper": ("paper", SCENARIOS_DIR / "paper_px4.toml"),
+    "calm": ("paper_calm", SCENARIOS_DIR / "paper_px4_calm.toml"),
+}
 METRIC_ROWS = (  # key, label, scale, format, better
     ("rms_position_error_m", "RMS position error, t in [5, 20] s", 100.0, "{:.2f} cm", "min"),
     ("max_position_error_m", "max position error, t in [10, 20] s", 100.0, "{:.2f} cm", "min"),
@@ -86,24 +93,26 @@ def run_result(name: str, log: dict[str, np.ndarray], traj: Any, meta: dict) -> 
     )  # fmt: skip
 
 
-def quadsil_run(name: str, estimator: str, rate_hz: float) -> tuple[dict, RunResult]:
-    """One of quadsil's laws through simplant + autopilot on the paper's scenario."""
-    run, m = run_scenario_sil("paper", controller=name, estimator=estimator, rate_hz=rate_hz)
+def quadsil_run(name: str, scenario: str, estimator: str, rate_hz: float
+                ) -> tuple[dict, RunResult]:  # fmt: skip
+    """One of quadsil's laws through simplant + autopilot on `scenario` (the paper's)."""
+    run, m = run_scenario_sil(scenario, controller=name, estimator=estimator, rate_hz=rate_hz)
     m.update(autopilot="quadsil", gains=f"gains.toml [{name}]" if name != "ft" else
              "the paper's (gains.toml [ft])", estimator={"ekf": "quadsil EKF (sensors)",
              "truth": "ground truth"}[estimator], actuators="wrench (u1..u4)", rate_hz=rate_hz,
              wall_s=run.wall_s)  # fmt: skip
-    meta = {"scenario": "paper", "thrust_max_n": 9.0, "moment_max": 8.0}
+    meta = {"scenario": scenario, "thrust_max_n": 9.0, "moment_max": 8.0}
     r = run_result(name, run.log, make_trajectory("paper"), meta)
     m["quad_x_feasible_fraction"] = quad_x_feasible_fraction(r.u_applied[r.t_s >= 5.0])
     return m, r
 
 
-def px4_run(name: str, out: Path, instance: int, params: dict[str, str]) -> tuple[dict, RunResult]:
+def px4_run(name: str, out: Path, scenario: Path, instance: int, params: dict[str, str]
+            ) -> tuple[dict, RunResult]:  # fmt: skip
     """PX4 on simplant through the same reference (experiments.compare_px4)."""
     from experiments.compare_px4 import fly_px4_paper
 
-    r = fly_px4_paper(out / f"{name}_run", instance=instance, params=params)
+    r = fly_px4_paper(out / f"{name}_run", instance=instance, params=params, scenario=scenario)
     traj = make_trajectory("paper")
     m = tracking_metrics(SilRun(r.log, r.wall_s, r.plant_output, ""), traj, 9.0)
     m.update(autopilot="PX4 SITL (none_iris)",
@@ -112,7 +121,7 @@ def px4_run(name: str, out: Path, instance: int, params: dict[str, str]) -> tupl
              estimator="PX4 EKF2 (sensors)", actuators="quad_x motors (px4/quad_x.params)",
              rate_hz=250.0, wall_s=r.wall_s, px4_estimate_error_rms_m=r.estimate_error_rms_m,
              px4_origin_offset_m=r.origin_offset_m, quad_x_feasible_fraction=1.0)  # fmt: skip
-    meta = {"scenario": "paper_px4", "thrust_max_n": 9.0, "moment_max": 8.0}
+    meta = {"scenario": scenario.stem, "thrust_max_n": 9.0, "moment_max": 8.0}
     return m, run_result(name, r.log, traj, meta)
 
 
@@ -154,19 +163,22 @@ def render_table(metrics: dict[str, dict]) -> str:
 
 
 def run_compare(out: Path, names: list[str], instance: int, estimator: str, rate_hz: float,
-                px4_tuned: dict[str, str] | None = None) -> dict[str, dict]:  # fmt: skip
-    """Every run in `names`; metrics.json, table.md and the figures into `out`."""
+                variant: str = "paper", px4_tuned: dict[str, str] | None = None
+                ) -> dict[str, dict]:  # fmt: skip
+    """Every run in `names` on VARIANTS[variant]; metrics.json, table.md and the figures
+    into `out`."""
     from experiments import figures
     from experiments.compare_px4 import PX4_TUNED
     from groundstation.sitl_px4 import Px4Missing, find_peers
 
     out.mkdir(parents=True, exist_ok=True)
+    sc_quadsil, sc_px4 = VARIANTS[variant]
     metrics: dict[str, dict] = {}
     runs: dict[str, RunResult] = {}
     for name in names:
         print(f"compare: {name} ...", flush=True)
         if name in QUADSIL:
-            metrics[name], runs[name] = quadsil_run(name, estimator, rate_hz)
+            metrics[name], runs[name] = quadsil_run(name, sc_quadsil, estimator, rate_hz)
         else:
             try:
                 find_peers()
@@ -175,7 +187,7 @@ def run_compare(out: Path, names: list[str], instance: int, estimator: str, rate
                 continue
             params = {} if name == "px4" else (px4_tuned or PX4_TUNED)
             try:
-                metrics[name], runs[name] = px4_run(name, out, instance, params)
+                metrics[name], runs[name] = px4_run(name, out, sc_px4, instance, params)
             except (RuntimeError, AssertionError) as e:  # PX4 never got to the reference
                 metrics[name] = {"skipped": f"PX4 run failed: {e}"}
                 continue
@@ -200,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("results/compare"))
     ap.add_argument("--only", default="ft,pid,smc,px4", help="comma-separated runs")
+    ap.add_argument("--scenario", choices=tuple(VARIANTS), default="paper",
+                    help="paper: the paper's scenario; calm: the same without disturbances")
     ap.add_argument("--px4-tuned", action="store_true", help="also PX4 on tuned gains")
     ap.add_argument("--instance", type=int, default=3, help="PX4 instance (ports + I)")
     ap.add_argument("--estimator", choices=("ekf", "truth"), default="ekf",
@@ -217,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiments.compare: --instance {a.instance}: PX4 takes 0..9", file=sys.stderr)
         return 2
     try:
-        run_compare(a.out, names, a.instance, a.estimator, a.rate)
+        run_compare(a.out, names, a.instance, a.estimator, a.rate, a.scenario)
     except RuntimeError as e:
         print(f"experiments.compare: {e}", file=sys.stderr)
         return 1

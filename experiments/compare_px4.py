@@ -94,14 +94,16 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
 
 
 def fly_px4_paper(out: Path, instance: int = 3, seed: int = 0, params: dict[str, str] | None = None,
-                  peers: Path | None = None, speed_factor: str = "max") -> Px4PaperRun:  # fmt: skip
+                  peers: Path | None = None, speed_factor: str = "max",
+                  scenario: Path = SCENARIO) -> Px4PaperRun:  # fmt: skip
     """PX4 (its default gains, the vehicle's px4/quad_x.params, plus `params`) through the
-    paper's reference on simplant; simplant's and PX4's logs in `out`."""
-    sc = load_scenario(SCENARIO)
+    paper's reference on simplant (`scenario`: a ground start below xi_0, the run proper from
+    `[disturbance] start_s`); simplant's and PX4's logs in `out`."""
+    sc = load_scenario(scenario)
     home = GeoOrigin(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
     takeoff_m = -sc.ground.height_m  # xi_0 is at z = 0, the ground below it
     out.mkdir(parents=True, exist_ok=True)
-    cfg = Px4SitlConfig(instance=instance, scenario=str(SCENARIO), seed=seed, log_dir=out,
+    cfg = Px4SitlConfig(instance=instance, scenario=str(scenario), seed=seed, log_dir=out,
                         peers=peers, speed_factor=speed_factor,
                         params={"MIS_TAKEOFF_ALT": f"{takeoff_m:g}", **(params or {})})  # fmt: skip
     t_wall = time.monotonic()

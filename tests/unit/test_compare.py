@@ -111,3 +111,20 @@ def test_a_wrench_is_within_the_motors_reach_or_not():
                   [7.85, 0.2, -0.2, 0.01]])  # fmt: skip
     assert quad_x_feasible_fraction(u) == pytest.approx(3 / 5)
     assert quad_x_feasible_fraction(u[1:3]) == 0.0
+
+
+def test_the_calm_variant_differs_from_the_paper_only_by_its_disturbances():
+    from dataclasses import replace
+
+    from experiments.compare import VARIANTS
+    from simplant.config import load_scenario
+
+    for name, (quadsil, px4) in VARIANTS.items():
+        if name == "paper":
+            continue
+        for calm, base in ((quadsil, "paper"), (px4, VARIANTS["paper"][1])):
+            c, b = load_scenario(calm), load_scenario(base)
+            assert c.disturbance.model == "off"
+            assert c.disturbance.start_s == b.disturbance.start_s  # the same reference start
+            same = replace(c, name=b.name, description=b.description, disturbance=b.disturbance)
+            assert same == b
