@@ -120,7 +120,8 @@ def px4_run(name: str, out: Path, scenario: Path, instance: int, params: dict[st
                  f"{k}={v}" for k, v in params.items()),
              estimator="PX4 EKF2 (sensors)", actuators="quad_x motors (px4/quad_x.params)",
              rate_hz=250.0, wall_s=r.wall_s, px4_estimate_error_rms_m=r.estimate_error_rms_m,
-             px4_origin_offset_m=r.origin_offset_m, quad_x_feasible_fraction=1.0)  # fmt: skip
+             px4_origin_offset_m=r.origin_offset_m, px4_setpoint_rate_hz=r.setpoint_rate_hz,
+             quad_x_feasible_fraction=1.0)  # fmt: skip
     meta = {"scenario": scenario.stem, "thrust_max_n": 9.0, "moment_max": 8.0}
     return m, run_result(name, r.log, traj, meta)
 
@@ -145,8 +146,8 @@ def render_table(metrics: dict[str, dict]) -> str:
     flying = [n for n in names if not metrics[n].get("diverged")]
     for key, label, scale, fmt, better in METRIC_ROWS:
         cells = [_fmt(metrics[n].get(key), scale, fmt) for n in names]
-        vals = {n: metrics[n].get(key) for n in flying}
-        if better and vals and all(isinstance(v, int | float) for v in vals.values()):
+        vals = {n: v for n in flying if isinstance(v := metrics[n].get(key), int | float)}
+        if better and vals:  # a run without the figure (never settled) is not the best
             best = min(vals, key=lambda n: vals[n])
             cells[names.index(best)] = f"**{cells[names.index(best)]}**"
             wins[key] = best

@@ -35,13 +35,14 @@ from simplant.config import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "paper_px4.toml"
 DURATION_S = 20.0
-# PX4 tuned for this vehicle (`make compare` px4_tuned): see docs/controller.md, "PX4 on the
-# paper's scenario". The defaults fail on the yaw: the paper's D_tau,psi = 4 sin t rad/s^2
-# (plus Delta(eta) at psi = 60 deg) needs about as much yaw moment as these motors have
-# around hover, and PX4's allocator lets yaw take up to 15 % of the thrust (its
-# MINIMUM_YAW_MARGIN) on a vehicle with 13 % of thrust to spare: it sinks. Softer yaw keeps
-# the thrust for the position.
-PX4_TUNED: dict[str, str] = {"MC_YAWRATE_K": "0.3", "MC_YAW_WEIGHT": "0.2"}
+# PX4 tuned for this vehicle and reference (`make compare` px4_tuned; docs/controller.md, "PX4
+# in the comparison"), by hand on the calm variant, 4 candidates: its velocity loop's D acts
+# on the MEASURED acceleration (PositionControl: -vel_dot * MPC_XY_VEL_D_ACC), which fights
+# the acceleration feed-forward on a circle (PX4 flew it 20 % too wide, in phase: 0.24 m RMS);
+# D off 0.19 m, then stiffer position and velocity loops 0.135 m (EKF2's own error vs truth
+# is 0.11 m). Tried and dropped: softer yaw (MC_YAWRATE_K 0.3, MC_YAW_WEIGHT 0.2) against the
+# paper's yaw disturbance: PX4 lost the heading and fell all the same.
+PX4_TUNED: dict[str, str] = {"MPC_XY_VEL_D_ACC": "0", "MPC_XY_P": "1.5", "MPC_XY_VEL_P_ACC": "3.0"}
 TIME_ORIGIN_S = 1.0  # simplant --px4: wire (and PX4) time of plant time 0 (PX4 reads 0 as unset)
 
 
@@ -85,6 +86,7 @@ class Px4PaperRun:
     plant_output: str
     estimate_error_rms_m: float  # PX4's LOCAL_POSITION_NED vs simplant's truth over the run
     origin_offset_m: float  # PX4's EKF2 origin from where the vehicle booted (GPS fix error)
+    setpoint_rate_hz: float  # offboard setpoints sent per second of the reference
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
@@ -131,7 +133,7 @@ def fly_px4_paper(out: Path, instance: int = 3, seed: int = 0, params: dict[str,
     boot = local_ned((x0, y0, sc.ground.height_m))
     est_rms = float(np.sqrt(np.mean(est_err**2)))
     return Px4PaperRun(shifted, wall, (out / "simplant.log").read_text(), est_rms,
-                       float(np.linalg.norm(boot)))  # fmt: skip
+                       float(np.linalg.norm(boot)), len(run.flown) / DURATION_S)  # fmt: skip
 
 
 def _truth_in_px4_frame(log: dict[str, np.ndarray], run, local_ned) -> np.ndarray:

@@ -25,6 +25,8 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 POS_VEL_ACC = 0b0000_1000_0000_0000
 IGNORE_YAW = 0b0000_0100_0000_0000
 MSG_GPS_GLOBAL_ORIGIN = 49
+MSG_LOCAL_POSITION_NED = 32
+SETPOINT_RATE_HZ = 50.0  # offboard setpoints per second of PX4's time (one per LOCAL_POSITION_NED)
 
 
 @dataclass(frozen=True)
@@ -80,8 +82,12 @@ def local_origin(c: Px4Client, timeout_s: float = 10.0) -> GeoOrigin:
 
 def fly_reference(c: Px4Client, reference: Callable[[float], Setpoint], duration_s: float,
                   hold: Setpoint | None = None, start_at: Callable[[float], float] | None = None,
-                  start_tol_m: float = 0.3, timeout_s: float = 90.0) -> OffboardRun:  # fmt: skip
-    """Stream `reference(tau)` for tau in [0, duration_s] (s of simulated time) in OFFBOARD.
+                  start_tol_m: float = 0.3, timeout_s: float = 90.0,
+                  rate_hz: float = SETPOINT_RATE_HZ) -> OffboardRun:  # fmt: skip
+    """Stream `reference(tau)` for tau in [0, duration_s] (s of simulated time) in OFFBOARD,
+    at `rate_hz` of PX4's time (LOCAL_POSITION_NED asked for at that rate: PX4's default on
+    the API link is ~5 Hz in lockstep, and a setpoint held 0.2 s makes PX4 overshoot a 1 m
+    circle at 1 rad/s by 0.3 m).
 
     Until the reference starts, the setpoint is `hold` (default: the reference's start point,
     at rest); once PX4 is within `start_tol_m` of it, tau = 0 falls at PX4 time
@@ -105,6 +111,7 @@ def fly_reference(c: Px4Client, reference: Callable[[float], Setpoint], duration
             run.flown.append((t, tau))
             run.estimate_ned_m.append((msg.x, msg.y, msg.z))
 
+    c.request_interval(MSG_LOCAL_POSITION_NED, rate_hz)
     c.on_message = stream
     try:
         c.wait(lambda: c.mode_is("OFFBOARD"), 20, "OFFBOARD",
