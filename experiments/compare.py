@@ -121,6 +121,7 @@ def px4_run(name: str, out: Path, scenario: Path, instance: int, params: dict[st
              estimator="PX4 EKF2 (sensors)", actuators="quad_x motors (px4/quad_x.params)",
              rate_hz=250.0, wall_s=r.wall_s, px4_estimate_error_rms_m=r.estimate_error_rms_m,
              px4_origin_offset_m=r.origin_offset_m, px4_setpoint_rate_hz=r.setpoint_rate_hz,
+             px4_takeoff_attempts=r.takeoff_attempts,
              quad_x_feasible_fraction=1.0)  # fmt: skip
     meta = {"scenario": scenario.stem, "thrust_max_n": 9.0, "moment_max": 8.0}
     return m, run_result(name, r.log, traj, meta)

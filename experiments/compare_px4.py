@@ -87,6 +87,7 @@ class Px4PaperRun:
     estimate_error_rms_m: float  # PX4's LOCAL_POSITION_NED vs simplant's truth over the run
     origin_offset_m: float  # PX4's EKF2 origin from where the vehicle booted (GPS fix error)
     setpoint_rate_hz: float  # offboard setpoints sent per second of the reference
+    takeoff_attempts: int = 1  # boots of the stack it took (fly_px4_paper)
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
@@ -95,25 +96,54 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
 
 
+TAKEOFF_TRIES = 2  # PX4's take-off on this vehicle (T/W 1.15) is marginal: see fly_px4_paper
+
+
+class TakeoffFailed(RuntimeError):
+    """PX4 armed but never reached its take-off altitude."""
+
+
 def fly_px4_paper(out: Path, instance: int = 3, seed: int = 0, params: dict[str, str] | None = None,
                   peers: Path | None = None, speed_factor: str = "max",
                   scenario: Path = SCENARIO) -> Px4PaperRun:  # fmt: skip
     """PX4 (its default gains, the vehicle's px4/quad_x.params, plus `params`) through the
     paper's reference on simplant (`scenario`: a ground start below xi_0, the run proper from
-    `[disturbance] start_s`); simplant's and PX4's logs in `out`."""
+    `[disturbance] start_s`); simplant's and PX4's logs in `out`.
+
+    PX4 sometimes says "Takeoff detected" while still on the ground and then lowers the
+    thrust (seen once in ~10 runs, with stiffer xy gains; its take-off ramp on a vehicle with
+    13 % of thrust to spare): then the whole stack is booted again, once, in `out`/retry2;
+    `takeoff_attempts` says so. A failure before the reference starts is not a result."""
+    for attempt in range(1, TAKEOFF_TRIES + 1):
+        folder = out if attempt == 1 else out / f"retry{attempt}"
+        try:
+            return _fly_once(folder, instance, seed, params or {}, peers, speed_factor,
+                             scenario, attempt)  # fmt: skip
+        except TakeoffFailed as e:
+            if attempt == TAKEOFF_TRIES:
+                raise
+            print(f"compare: PX4 did not take off ({e}); booting it again", flush=True)
+    raise AssertionError("unreachable")
+
+
+def _fly_once(out: Path, instance: int, seed: int, params: dict[str, str], peers: Path | None,
+              speed_factor: str, scenario: Path, attempt: int) -> Px4PaperRun:  # fmt: skip
     sc = load_scenario(scenario)
     home = GeoOrigin(sc.home.lat_deg, sc.home.lon_deg, sc.home.alt_m)
     takeoff_m = -sc.ground.height_m  # xi_0 is at z = 0, the ground below it
     out.mkdir(parents=True, exist_ok=True)
     cfg = Px4SitlConfig(instance=instance, scenario=str(scenario), seed=seed, log_dir=out,
                         peers=peers, speed_factor=speed_factor,
-                        params={"MIS_TAKEOFF_ALT": f"{takeoff_m:g}", **(params or {})})  # fmt: skip
+                        params={"MIS_TAKEOFF_ALT": f"{takeoff_m:g}", **params})  # fmt: skip
     t_wall = time.monotonic()
     with Px4Sitl(cfg) as sitl:
         sitl.wait_ready(90.0)
         c = Px4Client(cfg.api_url)
         try:
-            take_off(c, 90.0)
+            try:
+                take_off(c, 60.0)
+            except AssertionError as e:
+                raise TakeoffFailed(str(e)) from None
             origin = local_origin(c)
             sp, local_ned = paper_setpoints(home, origin)
             x0, y0, _ = sc.initial.position_m
@@ -131,9 +161,9 @@ def fly_px4_paper(out: Path, instance: int = 3, seed: int = 0, params: dict[str,
     shifted = {k: v[keep] for k, v in log.items()}
     shifted["t_s"] = shifted["t_s"] - run.t0_s
     boot = local_ned((x0, y0, sc.ground.height_m))
-    est_rms = float(np.sqrt(np.mean(est_err**2)))
+    est_rms, rate = float(np.sqrt(np.mean(est_err**2))), len(run.flown) / DURATION_S
     return Px4PaperRun(shifted, wall, (out / "simplant.log").read_text(), est_rms,
-                       float(np.linalg.norm(boot)), len(run.flown) / DURATION_S)  # fmt: skip
+                       float(np.linalg.norm(boot)), rate, attempt)  # fmt: skip
 
 
 def _truth_in_px4_frame(log: dict[str, np.ndarray], run, local_ned) -> np.ndarray:
