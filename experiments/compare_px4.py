@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.trajectory import make_trajectory
-from experiments.px4_client import Px4Client
+from experiments.px4_client import Px4Client, mavlink
 from experiments.px4_offboard import Setpoint, fly_reference, local_origin, take_off
 from groundstation.sitl_px4 import Px4Sitl, Px4SitlConfig
 from quadsil.frames import GeoOrigin, enu_to_ned, wrap_pi
@@ -99,6 +99,21 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
 TAKEOFF_TRIES = 2  # PX4's take-off on this vehicle (T/W 1.15) is marginal: see fly_px4_paper
 
 
+def set_params(c: Px4Client, params: dict[str, str], timeout_s: float = 10.0) -> None:
+    """PARAM_SET each (float) parameter and wait for PX4's PARAM_VALUE echo of it."""
+    for name, value in params.items():
+        want = float(value)
+
+        def echoed(name=name, want=want) -> bool:
+            m = c.last.get("PARAM_VALUE")
+            return bool(m and m.param_id == name and abs(m.param_value - want) < 1e-6)
+
+        c.wait(echoed, timeout_s, f"PX4 to take {name}={value}",
+               every=lambda name=name, want=want: c.m.mav.param_set_send(
+                   c.sysid, 1, name.encode(), want, mavlink.MAV_PARAM_TYPE_REAL32),
+               every_s=1.0)  # fmt: skip
+
+
 class TakeoffFailed(RuntimeError):
     """PX4 armed but never reached its take-off altitude."""
 
@@ -108,7 +123,11 @@ def fly_px4_paper(out: Path, instance: int = 3, seed: int = 0, params: dict[str,
                   scenario: Path = SCENARIO) -> Px4PaperRun:  # fmt: skip
     """PX4 (its default gains, the vehicle's px4/quad_x.params, plus `params`) through the
     paper's reference on simplant (`scenario`: a ground start below xi_0, the run proper from
-    `[disturbance] start_s`); simplant's and PX4's logs in `out`.
+    `[disturbance] start_s`); simplant's and PX4's logs in `out`. `params` are set once PX4
+    holds at its take-off altitude (PARAM_SET, as an operator tunes in flight): stiffer xy
+    gains on the ground wind PX4's rate integrators up against a vehicle that cannot tilt
+    (simplant's ground holds the attitude) until the allocator cuts the thrust to fit the
+    torques, and it never lifts off (seen with PX4_TUNED set at boot, twice out of three).
 
     PX4 sometimes says "Takeoff detected" while still on the ground and then lowers the
     thrust (seen once in ~10 runs, with stiffer xy gains; its take-off ramp on a vehicle with
@@ -134,7 +153,7 @@ def _fly_once(out: Path, instance: int, seed: int, params: dict[str, str], peers
     out.mkdir(parents=True, exist_ok=True)
     cfg = Px4SitlConfig(instance=instance, scenario=str(scenario), seed=seed, log_dir=out,
                         peers=peers, speed_factor=speed_factor,
-                        params={"MIS_TAKEOFF_ALT": f"{takeoff_m:g}", **params})  # fmt: skip
+                        params={"MIS_TAKEOFF_ALT": f"{takeoff_m:g}"})  # fmt: skip
     t_wall = time.monotonic()
     with Px4Sitl(cfg) as sitl:
         sitl.wait_ready(90.0)
@@ -144,6 +163,7 @@ def _fly_once(out: Path, instance: int, seed: int, params: dict[str, str], peers
                 take_off(c, 60.0)
             except AssertionError as e:
                 raise TakeoffFailed(str(e)) from None
+            set_params(c, params)  # in the air: see fly_px4_paper
             origin = local_origin(c)
             sp, local_ned = paper_setpoints(home, origin)
             x0, y0, _ = sc.initial.position_m
