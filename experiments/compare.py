@@ -139,6 +139,8 @@ def render_table(metrics: dict[str, dict]) -> str:
     """The comparison as markdown: setup rows, then the metrics with the best of the runs
     that did not diverge in bold, then one line per metric that PX4 or a baseline wins."""
     names = [n for n in metrics if "skipped" not in metrics[n]]
+    if not names:
+        return "".join(f"- `{n}` was not run: {m['skipped']}\n" for n, m in metrics.items())
     lines = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for key, label in SETUP_ROWS:
         lines.append(f"| {label} | " + " | ".join(str(metrics[n].get(key, "")) for n in names)

@@ -128,3 +128,9 @@ def test_the_calm_variant_differs_from_the_paper_only_by_its_disturbances():
             assert c.disturbance.start_s == b.disturbance.start_s  # the same reference start
             same = replace(c, name=b.name, description=b.description, disturbance=b.disturbance)
             assert same == b
+
+
+def test_a_table_of_runs_that_were_all_skipped_says_why_and_nothing_else():
+    assert render_table({"px4": {"skipped": "PX4 SITL not found"}}) == (
+        "- `px4` was not run: PX4 SITL not found\n"
+    )
