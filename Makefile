@@ -40,7 +40,8 @@ paper: $(STAMP)
 	MAVLINK20=1 $(PY) -m experiments.paper --out results/paper
 
 # The paper's scenario through the processes: quadsil's ft, pid, smc and PX4 SITL on simplant
-# (PX4 from $$QUADSIL_PEERS or ../shared/peers, instance COMPARE_INSTANCE; skipped without it):
+# (PX4 from $$QUADSIL_PEERS or ../shared/peers, instance COMPARE_INSTANCE: 3 is also a test's, so
+# no test may run meanwhile; PX4 is skipped without the peers):
 # results/compare/{metrics.json, table.md, *.png}, the same without disturbances in
 # results/compare/calm/. docs/controller.md, "PX4 in the comparison".
 COMPARE_INSTANCE ?= 3
