@@ -85,9 +85,8 @@ def fly_reference(c: Px4Client, reference: Callable[[float], Setpoint], duration
                   start_tol_m: float = 0.3, timeout_s: float = 90.0,
                   rate_hz: float = SETPOINT_RATE_HZ) -> OffboardRun:  # fmt: skip
     """Stream `reference(tau)` for tau in [0, duration_s] (s of simulated time) in OFFBOARD,
-    at `rate_hz` of PX4's time (LOCAL_POSITION_NED asked for at that rate: PX4's default on
-    the API link is ~5 Hz in lockstep, and a setpoint held 0.2 s makes PX4 overshoot a 1 m
-    circle at 1 rad/s by 0.3 m).
+    at `rate_hz` of PX4's time (LOCAL_POSITION_NED asked for at that rate, so the setpoint
+    rate is this one and not whatever PX4's stream defaults are).
 
     Until the reference starts, the setpoint is `hold` (default: the reference's start point,
     at rest); once PX4 is within `start_tol_m` of it, tau = 0 falls at PX4 time
