@@ -127,12 +127,12 @@ def fly_px4_paper(out: Path, instance: int = 3, seed: int = 0, params: dict[str,
     holds at its take-off altitude (PARAM_SET, as an operator tunes in flight): stiffer xy
     gains on the ground wind PX4's rate integrators up against a vehicle that cannot tilt
     (simplant's ground holds the attitude) until the allocator cuts the thrust to fit the
-    torques, and it never lifts off (seen with PX4_TUNED set at boot, twice out of three).
+    torques, and it never lifts off (PX4_TUNED set at boot: 3 of 4 boots).
 
-    PX4 sometimes says "Takeoff detected" while still on the ground and then lowers the
-    thrust (seen once in ~10 runs, with stiffer xy gains; its take-off ramp on a vehicle with
-    13 % of thrust to spare): then the whole stack is booted again, once, in `out`/retry2;
-    `takeoff_attempts` says so. A failure before the reference starts is not a result."""
+    Should PX4 never reach its take-off altitude (it said "Takeoff detected" on the ground and
+    then lowered the thrust in 3 of 4 boots with PX4_TUNED set at boot; never in ~12 boots on
+    its defaults), the whole stack is booted again, once, in `out`/retry2; `takeoff_attempts`
+    says so. A failure before the reference starts is not a result."""
     for attempt in range(1, TAKEOFF_TRIES + 1):
         folder = out if attempt == 1 else out / f"retry{attempt}"
         try:
