@@ -5,9 +5,11 @@
   a pty alone has no baud rate). A pymavlink ground station on one end, the autopilot of a
   lockstep stack (simplant over UDP) on the other: HEARTBEAT, every parameter, arm, take off,
   and over the whole ~10 s not one frame lost (the sequence numbers of the autopilot's frames
-  run without a gap, nothing malformed) nor dropped by the autopilot (its link counters).
-  The autopilot's default network streams need ~7.4 kB/s, more than the line: only the
-  stream budget (autopilot/mavlink/budget.py) makes this pass. Then `gs --link
+  run without a gap, nothing malformed) nor dropped by the autopilot (its link counters);
+  a RADIO_STATUS saying the radio's buffer is nearly full slows the streams down.
+  The autopilot's network streams need up to 7.4 kB/s, more than the line: without the
+  stream budget (autopilot/mavlink/budget.py; `--gcs-rate-bytes 0`) they fill it and the
+  parameter list does not get through (19 of 153 in 20 s, measured). Then `gs --link
   serial:/dev/pts/N:57600` takes the port over and lands the vehicle.
 - TCP server (`--gcs tcpin:`): two clients at once both get the streams, a command sent one
   byte per write is answered (to its sender only), and `gs --link tcp:...` reads the vehicle.
@@ -115,6 +117,7 @@ def test_a_57600_baud_serial_link_carries_everything_without_loss(tmp_path) -> N
                     conn.recv_match(blocking=True, timeout=0.5)
                     _heartbeat(conn)
                 wall = time.monotonic() - t0
+                attitudes = _after_a_congested_radio(conn)
             finally:
                 conn.close()
             # gs over the same port (the test's ground station has let it go): it lands
@@ -132,10 +135,25 @@ def test_a_57600_baud_serial_link_carries_everything_without_loss(tmp_path) -> N
     rate = pair.a_to_b / (time.monotonic() - t0)
     print(f"57600 baud: {watch.frames} frames in {wall:.1f} s, lost {watch.lost}, "
           f"autopilot sent {stats['sent_bytes']} B (line average {rate:.0f} B/s of 5760), "
-          f"dropped {stats['dropped_frames']}")  # fmt: skip
+          f"dropped {stats['dropped_frames']}; ATTITUDE in 3 s after RADIO_STATUS "
+          f"{attitudes}")  # fmt: skip
     assert watch.frames > 300, watch.frames  # streams at radio rates, ~40 frames/s
     assert watch.lost == 0 and watch.bad == 0, vars(watch)
     assert stats["dropped_frames"] == 0 and stats["bad_packets"] == 0, stats
+    # 15 Hz would be ~45 in 3 s; 0.8^6 of it ~12 (a loaded machine sends fewer, never more)
+    assert attitudes <= 25, f"{attitudes} ATTITUDE in 3 s after RADIO_STATUS txbuf 5 %"
+
+
+def _after_a_congested_radio(conn) -> int:
+    """A radio says its buffer is nearly full (txbuf 5 %, six times: PX4 scales by 0.8 each):
+    how many ATTITUDE come in the next 3 s."""
+    for _ in range(6):
+        conn.mav.radio_status_send(200, 200, 5, 20, 20, 0, 0)
+    n, end = 0, time.monotonic() + 3.0
+    while time.monotonic() < end:
+        m = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
+        n += m is not None
+    return n
 
 
 def _heartbeat(conn, state={"next": 0.0}) -> None:  # noqa: B006 - one clock per test run
