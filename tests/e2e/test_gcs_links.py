@@ -13,6 +13,7 @@
   serial:/dev/pts/N:57600` takes the port over and lands the vehicle.
 - TCP server (`--gcs tcpin:`): two clients at once both get the streams, a command sent one
   byte per write is answered (to its sender only), and `gs --link tcp:...` reads the vehicle.
+- TCP client (`--gcs tcp:`): the autopilot connects to a listening `gs --link tcpin:...`.
 """
 
 from __future__ import annotations
@@ -264,3 +265,24 @@ def _try_connect(port: int) -> TcpClient | None:
         return TcpClient(port)
     except OSError:
         return None
+
+
+def test_the_autopilot_as_a_tcp_client_of_a_listening_gs() -> None:
+    """`--gcs tcp:` (the autopilot connects, again every second until someone listens) with
+    `gs --link tcpin:` listening; no plant needed for the vehicle's status."""
+    port = free_tcp_port()
+    ap = Proc(
+        ["autopilot", "--plant", f"udpout:127.0.0.1:{free_udp_port()}", "--gcs",
+         f"tcp:127.0.0.1:{port}", "--api", "none", "--no-zenoh"],
+        "autopilot",
+    )  # fmt: skip
+    with running(ap):
+        gs = Proc(
+            ["groundstation", "--link", f"tcpin:127.0.0.1:{port}", "--timeout", "20", "status"],
+            "gs",
+        )
+        wait_for(lambda: not gs.alive(), 60, "gs status")
+        assert gs.p.returncode == 0, gs.output + ap.output
+        assert "disarmed" in gs.output, gs.output
+    stats = _link_stats(ap)
+    assert stats["connections"] == 1 and stats["received"] > 0, stats
