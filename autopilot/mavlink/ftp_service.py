@@ -1,5 +1,6 @@
 """The GCS-side shell of the FTP server and of component metadata: FILE_TRANSFER_PROTOCOL in,
-replies out to the requester only; burst packets paced by the loop's housekeeping; and
+replies out to the requester only; burst packets paced by the loop's housekeeping (and on a
+serial link by the line: GcsEndpoint.can_send); and
 MAV_CMD_REQUEST_MESSAGE for COMPONENT_METADATA / COMPONENT_INFORMATION.
 
 Wired by autopilot/onboard.py: `handle(ep, msg) -> bool` is the GCS router's handler of
@@ -24,6 +25,7 @@ from quadsil import component_info
 # Per housekeeping call (every 5 ms of wall time): 10 x 239 B is ~480 kB/s per link, a
 # download of the 42 kB parameter metadata in ~0.1 s, and ~0.3 ms of the loop per call.
 BURST_PER_TICK = 10
+FTP_FRAME_BYTES = 12 + 254 + 13  # a FILE_TRANSFER_PROTOCOL frame, signed
 
 
 class FtpService:
@@ -69,8 +71,13 @@ class FtpService:
         for ep, srv in self._servers.values():
             if not srv.sessions:
                 continue
-            for who, reply in srv.burst(BURST_PER_TICK):
-                self._send(ep, who, reply)
+            # ... and no faster than the link carries them (a radio: GcsEndpoint.can_send)
+            packets = srv.burst(BURST_PER_TICK)
+            while ep.can_send(FTP_FRAME_BYTES):
+                nxt = next(packets, None)
+                if nxt is None:
+                    break
+                self._send(ep, *nxt)
 
     @staticmethod
     def _send(ep: Any, who: tuple, payload: bytes) -> None:

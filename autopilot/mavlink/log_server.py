@@ -29,6 +29,7 @@ from typing import Any
 LOG_DATA_LEN = 90
 ENTRIES_PER_TICK = 20
 DATA_PER_TICK = 20  # x 90 B per 5 ms housekeeping: ~360 kB/s
+LOG_DATA_FRAME_BYTES = 12 + 97 + 13  # a LOG_DATA frame (id, ofs, count, 90 bytes), signed
 
 
 @dataclass
@@ -145,7 +146,10 @@ class LogServer:
                     self._transfer = None
                     return
                 f.seek(tr.offset)
+                room = getattr(tr.ep, "can_send", None)  # a radio: no faster than its line
                 for _ in range(DATA_PER_TICK):
+                    if room is not None and not room(LOG_DATA_FRAME_BYTES):
+                        break
                     chunk = f.read(min(LOG_DATA_LEN, tr.end - tr.offset))
                     if not chunk:
                         break

@@ -241,3 +241,52 @@ def test_a_missing_serial_device_or_a_taken_port_is_a_clear_error() -> None:
         first.close()
     with pytest.raises(ValueError, match="expected tcpin:HOST:PORT"):
         StreamLink("tcpin:nowhere", 1, 1, "gcs")
+
+
+def test_bulk_senders_wait_for_the_line_on_a_serial_link(pty_link) -> None:
+    """An FTP burst read (MAVProxy's parameter download, @PARAM/param.pck) and the
+    parameter list go out no faster than the 57600-baud line: the link's queue never holds
+    more than the next 0.1 s of line plus one frame, and nothing is dropped."""
+    from types import SimpleNamespace
+
+    from autopilot.control.params import load_params as load_control
+    from autopilot.mavlink.ftp_service import FtpService
+    from autopilot.mavlink.params_server import ParamServer, ParamStore
+    from autopilot.params import load_params
+    from quadsil import ftp_wire
+
+    link, master = pty_link
+    ep = GcsEndpoint(link)
+    store = ParamStore(load_params(None), load_control())
+    ftp, params = FtpService(1, params=store), ParamServer(store)
+    who = next(iter(link.peers.values())).key
+
+    def ftp_msg(op: int, **kw):
+        raw = ftp_wire.Payload(opcode=op, **kw).pack()
+        return SimpleNamespace(
+            get_type=lambda: "FILE_TRANSFER_PROTOCOL", target_system=1, target_component=1,
+            get_srcSystem=lambda: 255, get_srcComponent=lambda: 190, payload=raw,
+            _quadsil_addr=who,
+        )  # fmt: skip
+
+    name = b"@PARAM/param.pck"
+    ftp.handle(ep, ftp_msg(ftp_wire.OPEN_RO, size=len(name), data=name))
+    ftp.handle(ep, ftp_msg(ftp_wire.BURST, seq=1, session=0, size=ftp_wire.MAX_DATA))
+    params.handle(
+        SimpleNamespace(get_type=lambda: "PARAM_REQUEST_LIST", target_system=1,
+                        target_component=1), ep)  # fmt: skip
+    frame = 12 + 254 + 13
+    worst, got, t0 = 0, 0, time.monotonic()
+    while time.monotonic() - t0 < 1.5:
+        now = time.monotonic()
+        ftp.tick(now)
+        params.tick(now)
+        link.flush()
+        worst = max(worst, link.queued())
+        r, _, _ = select.select([master], [], [], 0.005)
+        if r:
+            got += len(os.read(master, 65536))
+    window = 57600 / 10 * stream_link.SERIAL_WINDOW_S
+    assert worst <= window + frame, worst
+    assert link.dropped_frames == 0
+    assert got > 5000  # and the line was kept busy: ~1.5 s x 5 760 B/s
