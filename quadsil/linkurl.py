@@ -1,9 +1,11 @@
 """Link strings every program takes, beyond pymavlink's own: the one place they are read.
 
     udpin:HOST:PORT  udpout:HOST:PORT    datagrams (pymavlink's, and the plant's own UDP)
-    tcpin:HOST:PORT                      a TCP server (simplant's own: one client at a time)
-    tcp:HOST:PORT                        a TCP client (pymavlink; reconnects)
-    serial:/dev/ttyX:BAUD                a serial port (pymavlink + pyserial), BAUD default 57600
+    tcpin:HOST:PORT                      a TCP server (simplant's own: one client at a time;
+                                         the autopilot's GCS/API links: up to 4)
+    tcp:HOST:PORT                        a TCP client (pymavlink, or the autopilot's GCS
+                                         link's own; reconnects)
+    serial:/dev/ttyX:BAUD                a serial port (pyserial), BAUD default 57600
     /dev/ttyX  (with baud= elsewhere)    pymavlink's own spelling, passed through
 
 `mavutil_target(url)` gives what `pymavlink.mavutil.mavlink_connection` needs for it.
