@@ -9,6 +9,7 @@ from dataclasses import dataclass
 class Counters:
     sensors: int = 0
     duplicate_sensors: int = 0
+    stale_sensors: int = 0  # real time: fused, not ticked (a newer one was queued)
     time_jumps: int = 0
     control_ticks: int = 0
     deadline_misses: int = 0

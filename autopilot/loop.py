@@ -65,6 +65,24 @@ HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
 MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
+# The longest step the controller's explicit-Euler states take at once (its fastest observer,
+# L2 = 30 /s, stays well inside Euler's stability bound L dt < 2); the estimator clamps an IMU
+# gap the same way.
+MAX_CONTROL_DT_S = 0.02
+
+
+def controller_dt_s(prev_t_s: float | None, t_s: float, period_s: float) -> float:
+    """The time the controller's states must advance at this tick: the autopilot time since
+    its last update (a lost sensor step, or stale ones skipped in real time, make it 2-10
+    periods), the period itself when on schedule (within 1 %: lockstep flights unchanged) or
+    after a reset, and never more than MAX_CONTROL_DT_S. Advancing the observers one period
+    for 4 ms of flight would read the missing 2 ms of response as a disturbance."""
+    if prev_t_s is None:
+        return period_s
+    elapsed = t_s - prev_t_s
+    if elapsed <= 0.0 or abs(elapsed - period_s) <= 0.01 * period_s:
+        return period_s
+    return min(elapsed, MAX_CONTROL_DT_S)
 
 
 @dataclass
@@ -121,6 +139,7 @@ class Autopilot:
     _health: EstimatorHealth | None = None
     _reference: Reference | None = None
     _last_gps: Any = None
+    _ctrl_t_s: float | None = None  # autopilot time of the last controller update (None: reset)
 
     def __post_init__(self) -> None:
         self.truth = Truth(self.truth_factory)
@@ -163,6 +182,7 @@ class Autopilot:
     def replace_controller(self, controller: Controller, name: str) -> None:
         """Fly with `controller` from the next tick (new gains or another law)."""
         self.controller, self.controller_name = controller, name
+        self._ctrl_t_s = None
 
     # --- clock ------------------------------------------------------------------------------
     @property
@@ -221,11 +241,11 @@ class Autopilot:
                 continue
             for fd in ready:
                 link = by_fd[fd]
+                if link is self.plant:
+                    self.on_plant_messages(link.recv_all())
+                    continue
                 for msg in link.recv_all():
-                    if link is self.plant:
-                        self.on_plant_message(msg)
-                    else:
-                        self.on_gcs_message(endpoint[id(link)], msg)
+                    self.on_gcs_message(endpoint[id(link)], msg)
                 if spin_s and link is self.plant:
                     spin_until = time.perf_counter() + spin_s
 
@@ -280,11 +300,30 @@ class Autopilot:
         return Identity(armed=self.flight.armed, mode=self.flight.mode)
 
     # --- plant side: the tick ---------------------------------------------------------------
-    def on_plant_message(self, msg: Any) -> None:
+    def on_plant_messages(self, msgs: list) -> None:
+        """One drain of the plant link, in order. In real time, a HIL_SENSOR with a newer one
+        queued behind it is stale: fused (the filter wants every IMU sample) but neither
+        ticked nor answered; the plant flies the latest controls it has anyway. A tick per
+        stale sample (~5x the cost of fusing it) is what kept a CPU-starved autopilot behind
+        for good: its socket overflowed, the filter saw IMU gaps, and the controls it sent
+        answered sensors 0.1-0.3 s old (docs/faults.md). In lockstep every step is answered."""
+        last = -1
+        if not self.lockstep:
+            for i in range(len(msgs) - 1, -1, -1):
+                if msgs[i].get_type() == "HIL_SENSOR":
+                    last = i
+                    break
+        for i, msg in enumerate(msgs):
+            self.on_plant_message(msg, stale=i < last and msg.get_type() == "HIL_SENSOR")
+
+    def on_plant_message(self, msg: Any, stale: bool = False) -> None:
         self._plant_heard = True
         kind = msg.get_type()
         if kind == "HIL_SENSOR":
-            self.on_sensor(msg)
+            if stale:
+                self.on_stale_sensor(msg)
+            else:
+                self.on_sensor(msg)
         elif kind == "HIL_GPS":
             self._last_gps = g = plant_codec.gps_from_hil_gps(msg)
             self.estimator.on_gps(g)
@@ -340,11 +379,26 @@ class Autopilot:
             self.timing.add("sensor_to_actuator_us", s2a_us)
         self.gc.after_send()  # the collector's turn, on schedule (quadsil.gcpolicy)
 
+    def on_stale_sensor(self, msg: Any) -> None:
+        """Real time, a newer HIL_SENSOR already queued: fuse this one, no tick, no answer."""
+        usec = int(msg.time_usec)
+        if usec <= self._last_sensor_usec or msg.fields_updated & HIL_SENSOR_RESET:
+            self.on_sensor(msg)  # a re-send or a time jump: the full path decides
+            return
+        self._last_sensor_rx = time.perf_counter()
+        self._last_sensor_usec = usec
+        self._last_sensor_wall = time.monotonic()
+        self.counters.sensors += 1
+        self.counters.stale_sensors += 1
+        self._last_imu = plant_codec.imu_from_hil_sensor(msg)
+        self.estimator.on_imu(self._last_imu)
+
     def _on_time_jump(self, usec: int) -> None:
         self.counters.time_jumps += 1
         was_flying = self.flight.armed
         self.estimator.reset()
         self.controller.reset()
+        self._ctrl_t_s = None
         self.truth.reset()
         self._next_tick_s = usec * 1e-6
         if was_flying:
@@ -360,13 +414,17 @@ class Autopilot:
         out = self.flight.update(t, state, self._u_applied[0])
         if out.reset_controller:
             self.controller.reset()
+            self._ctrl_t_s = None
         if not out.motors_on:
             self._motors_on = False
             self._u_applied = ZERO_U
             self._last_out = None
+            self._ctrl_t_s = None
         else:
             t0 = time.perf_counter()
-            co = self.controller.update(t, state, out.reference, self.period_s)
+            dt = controller_dt_s(self._ctrl_t_s, t, self.period_s)
+            self._ctrl_t_s = t
+            co = self.controller.update(t, state, out.reference, dt)
             if self.timing is not None:
                 self.timing.add("controller_us", (time.perf_counter() - t0) * 1e6)
             u = co.u_applied
@@ -374,6 +432,7 @@ class Autopilot:
                 # Never send a NaN to the actuators: hover thrust level, no moments, and land.
                 self.counters.nonfinite_outputs += 1
                 self.controller.reset()
+                self._ctrl_t_s = None
                 u = (self.flight.hover_thrust_n, 0.0, 0.0, 0.0)
                 self.flight.failsafe_land("controller output not finite")
             self._motors_on = True

@@ -18,9 +18,14 @@ already applies a delayed fix's correction at the present (history re-play in `i
 the output is corrected against the present estimate, with no loop delay.
 
 `GyroLowPass`: second-order Butterworth biquad per axis (PX4's `math::LowPassFilter2p`, the
-filter behind IMU_GYRO_CUTOFF), cut-off 0 = off. The paper's controller differentiates no gyro
-signal itself (its rate derivatives are analytic or come from the command filter), so PX4's
-second filter, IMU_DGYRO_CUTOFF on the D-term's angular acceleration, has no consumer here.
+filter behind IMU_GYRO_CUTOFF), cut-off 0 = off. Its coefficients follow the IMU rate once
+RETUNE_AFTER intervals in a row say it has changed: a lost sample is one long interval, not a
+new rate. Re-tuned on every interval, with the Direct Form II state kept from the old
+coefficients, one lost sample (4 ms at 500 Hz) threw the filtered rate to 2.8x the true one,
+ringing for ~20 ms. When the rate does change, the state is re-primed to the last output, so
+the output stays continuous. The paper's controller differentiates no gyro signal itself (its
+rate derivatives are analytic or come from the command filter), so PX4's second filter,
+IMU_DGYRO_CUTOFF on the D-term's angular acceleration, has no consumer here.
 Frames: NED (p, v, a) and body FRD (rates); units in the names.
 """
 
@@ -28,6 +33,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+# The gyro low-pass re-tunes after this many IMU intervals in a row > 10 % off its rate (16 ms
+# at 500 Hz); 20 % loss puts 8 long intervals in a row once in ~400 000.
+RETUNE_AFTER = 8
 
 
 @dataclass(slots=True)
@@ -101,6 +110,9 @@ class GyroLowPass:
     _d2: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     _primed: bool = False
     enabled: bool = False
+    _off: int = 0  # IMU intervals in a row > 10 % off sample_hz
+    _seen: bool = False  # an interval has been seen (until then sample_hz is the nominal)
+    _y: tuple[float, ...] = (0.0, 0.0, 0.0)  # last output, rad/s
 
     def __post_init__(self) -> None:
         self.set(self.cutoff_hz, self.sample_hz)
@@ -124,25 +136,40 @@ class GyroLowPass:
 
     def apply(self, x: tuple[float, ...], dt_s: float) -> tuple[float, ...]:
         """Filtered sample (rad/s, body FRD) for the raw sample x, dt_s after the last one. The
-        coefficients follow the IMU rate (lockstep at 500 Hz or 1 kHz) when it moves > 10 %."""
+        coefficients follow the IMU rate (lockstep at 500 Hz or 1 kHz) once RETUNE_AFTER
+        intervals in a row are > 10 % off it; a lost sample is one long interval."""
         if self.cutoff_hz <= 0.0:
             return x
         if dt_s > 0.0 and abs(dt_s * self.sample_hz - 1.0) > 0.1:
-            self.set(self.cutoff_hz, 1.0 / dt_s)
+            self._off += 1
+            # the first interval replaces the nominal rate given at construction, a guess
+            if self._off >= RETUNE_AFTER or not self._seen:
+                self._off = 0
+                self.set(self.cutoff_hz, 1.0 / dt_s)
+                if self._primed:
+                    self._prime(self._y)  # the old state means nothing to the new coefficients
+        elif dt_s > 0.0:
+            self._off = 0
+        self._seen = self._seen or dt_s > 0.0
         if not self.enabled:
             return x
         b0, b1, b2 = self._b
-        a1, a2 = self._a
         d1, d2 = self._d1, self._d2
         if not self._primed:
-            # the steady state for a constant input x: d = x / (1 + a1 + a2)
-            for i in range(3):
-                d1[i] = d2[i] = x[i] / (1.0 + a1 + a2)
+            self._prime(x)
             self._primed = True
+        a1, a2 = self._a
         out = [0.0, 0.0, 0.0]
         for i in range(3):
             d0 = x[i] - d1[i] * a1 - d2[i] * a2
             out[i] = d0 * b0 + d1[i] * b1 + d2[i] * b2
             d2[i] = d1[i]
             d1[i] = d0
-        return (out[0], out[1], out[2])
+        self._y = y = (out[0], out[1], out[2])
+        return y
+
+    def _prime(self, y: tuple[float, ...]) -> None:
+        """The steady state whose output is y for a constant input y: d = y / (1 + a1 + a2)."""
+        a1, a2 = self._a
+        for i in range(3):
+            self._d1[i] = self._d2[i] = y[i] / (1.0 + a1 + a2)

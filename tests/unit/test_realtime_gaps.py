@@ -1,0 +1,126 @@
+"""Missing and stale sensor steps (issue #15): what a lost HIL_SENSOR, or a backlog of them on
+a CPU-starved machine, does to the gyro low-pass, the controller's time step and the loop.
+
+- A lost sample is one 4 ms interval at 500 Hz: the gyro low-pass must not re-tune to 250 Hz
+  for it (it did, and threw the filtered rate to 2.8x the true one for a sample).
+- The controller advances its observers by the autopilot time since its last update, not one
+  period, after a lost step.
+- In real time, a drain holding several HIL_SENSORs fuses all of them but ticks and answers
+  only the newest (the stale ones cost ~5x the fusion each, and kept a slowed autopilot behind).
+"""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot import cli
+from autopilot.estimation.output import RETUNE_AFTER, GyroLowPass
+from autopilot.flight.logic import LANDED_IN_AIR
+from autopilot.loop import MAX_CONTROL_DT_S, controller_dt_s
+from tests.conftest import free_udp_port
+
+PERIOD_S = 0.002  # 500 Hz
+RATE_RADPS = (0.5, -0.3, 0.2)  # a steady body rate, FRD
+
+
+def test_a_lost_imu_sample_leaves_the_filtered_rate_alone() -> None:
+    f = GyroLowPass(40.0, 500.0)
+    for _ in range(100):
+        f.apply(RATE_RADPS, PERIOD_S)
+    # One sample lost: a 4 ms interval, then on schedule again. A constant rate stays constant
+    # through a filter of unit DC gain whatever the interval; before the fix it re-tuned to
+    # 250 Hz and back, and the kept state gave 1.42 rad/s for 0.5 on the first sample.
+    out = [f.apply(RATE_RADPS, dt) for dt in [2 * PERIOD_S] + [PERIOD_S] * 20]
+    worst = max(abs(y[i] - RATE_RADPS[i]) for y in out for i in range(3))
+    assert worst < 1e-9, worst
+    assert f.sample_hz == 500.0
+
+
+def test_a_real_rate_change_is_followed_without_a_jump() -> None:
+    f = GyroLowPass(40.0, 500.0)
+    for _ in range(100):
+        f.apply(RATE_RADPS, PERIOD_S)
+    out = [f.apply(RATE_RADPS, 0.001) for _ in range(3 * RETUNE_AFTER)]  # the plant at 1 kHz
+    assert f.sample_hz == pytest.approx(1000.0)
+    worst = max(abs(y[i] - RATE_RADPS[i]) for y in out for i in range(3))
+    assert worst < 1e-9, worst  # re-primed to the last output: continuous
+
+
+def test_controller_dt_is_the_time_since_its_last_update() -> None:
+    p = PERIOD_S
+    assert controller_dt_s(None, 1.0, p) == p  # after a reset: one period
+    assert controller_dt_s(1.0, 1.002, p) == p  # on schedule: exactly the period
+    assert controller_dt_s(1.0, 1.004, p) == pytest.approx(0.004)  # one step lost
+    assert controller_dt_s(1.0, 1.5, p) == MAX_CONTROL_DT_S  # a stall: bounded
+    assert controller_dt_s(1.0, 1.0, p) == p  # never zero or negative
+
+
+def hil_sensor(time_usec: int):
+    # At rest, level, FRD: specific force -g on z; a plausible magnetic field.
+    return mavlink.MAVLink_hil_sensor_message(
+        time_usec, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.25, 0.0, 0.0, 20.0,
+        0x1FFF, 0,
+    )  # fmt: skip
+
+
+@pytest.fixture(params=["realtime", "lockstep"])
+def ap(request):
+    mode = ["--realtime"] if request.param == "realtime" else []
+    args = cli.parse_args(
+        [*mode, "--no-zenoh", "--gcs", "none", "--api", "none", "--rate", "500",
+         "--plant", f"udpout:127.0.0.1:{free_udp_port()}"]
+    )  # fmt: skip
+    ap, _ = cli.build(args)
+    sent: list[int] = []
+    inner = ap.plant.send_fast
+    ap.plant.send_fast = lambda codec, usec, *rest: (sent.append(usec), inner(codec, usec, *rest))
+    ap.sent = sent
+    yield ap
+    ap.close()
+
+
+class RecordingController:
+    """The real controller, with the dt of every update recorded."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.params, self.dts = inner, inner.params, []
+
+    def update(self, t_s, state, ref, dt_s):
+        self.dts.append(dt_s)
+        return self.inner.update(t_s, state, ref, dt_s)
+
+    def finish(self) -> None:
+        self.inner.finish()
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+def test_a_lost_sensor_step_advances_the_controller_two_periods(ap) -> None:
+    rec = RecordingController(ap.controller)
+    ap.replace_controller(rec, "recording")
+    ap.flight.arm(True, force=True)
+    ap.flight.landed_state = LANDED_IN_AIR  # flying: the controller runs every tick
+    for k in [0, 1, 2, 4, 5]:  # step 3 lost on the way
+        ap.on_sensor(hil_sensor(k * 2000))
+    assert rec.dts == pytest.approx([PERIOD_S, PERIOD_S, PERIOD_S, 2 * PERIOD_S, PERIOD_S])
+
+
+def test_a_backlog_is_fused_but_only_the_newest_is_answered_in_real_time(ap) -> None:
+    ap.on_plant_messages([hil_sensor(0)])
+    backlog = [hil_sensor(k * 2000) for k in range(1, 6)]
+    imu_before = ap.estimator.counters["imu"]
+    ap.on_plant_messages(backlog)
+    c = ap.counters
+    assert c.sensors == 6
+    assert ap.estimator.counters["imu"] - imu_before == 5, "every sample fused"
+    if ap.lockstep:
+        assert ap.sent == [0, 2000, 4000, 6000, 8000, 10000], "lockstep: every step answered"
+        assert c.control_ticks == 6 and c.stale_sensors == 0
+    else:
+        assert ap.sent == [0, 10000], "real time: the newest only"
+        assert c.control_ticks == 2 and c.stale_sensors == 4
+    # a re-sent step in the backlog is still answered (the plant waits for it in lockstep)
+    ap.on_plant_messages([hil_sensor(10000), hil_sensor(12000)])
+    assert c.duplicate_sensors == 1 and ap.sent[-2:] == [10000, 12000]
