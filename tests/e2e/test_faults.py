@@ -314,12 +314,6 @@ def arm_and_take_off(gcs: Gcs, z: StateSubscriber, alt_m: float, timeout_s: floa
 
 
 @pytest.mark.serial
-@pytest.mark.xfail(
-    reason="regression found at the end of session 3, not yet bisected: real-time hover under "
-    "5 % loss drifts 1.4 m / 2.1 m (before and after the estimator's output predictor; see the "
-    "session note, #15/#13)",
-    strict=False,
-)
 def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
     plant_port, gcs_port, z_port = free_udp_port(), free_udp_port(), free_tcp_port()
     plant = Proc(["simplant", "--link", f"udpin:127.0.0.1:{plant_port}", "--scenario", "hover",
