@@ -10,6 +10,7 @@ class Counters:
     sensors: int = 0
     duplicate_sensors: int = 0
     stale_sensors: int = 0  # real time: fused, not ticked (a newer one was queued)
+    late_sensors: int = 0  # older than the last one, overtaken on the way: dropped
     time_jumps: int = 0
     control_ticks: int = 0
     deadline_misses: int = 0

@@ -65,6 +65,9 @@ HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
 MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
+# A HIL_SENSOR at most this much older than the last one (and without the reset bit) was
+# overtaken on the way, not sent by a restarted plant (which starts again at 0 with the bit).
+LATE_SENSOR_WINDOW_US = 100_000
 # The longest step the controller's explicit-Euler states take at once (its fastest observer,
 # L2 = 30 /s, stays well inside Euler's stability bound L dt < 2); the estimator clamps an IMU
 # gap the same way.
@@ -343,9 +346,15 @@ class Autopilot:
             self.counters.duplicate_sensors += 1
             self._send_controls(usec)
             return
-        if usec < self._last_sensor_usec or (
-            msg.fields_updated & HIL_SENSOR_RESET and self._last_sensor_usec >= 0
-        ):
+        reset = msg.fields_updated & HIL_SENSOR_RESET and self._last_sensor_usec >= 0
+        if not reset and 0 < self._last_sensor_usec - usec <= LATE_SENSOR_WINDOW_US:
+            # A step older than the last one, just behind it, without the reset bit: a datagram
+            # that was overtaken (reordered, or a held copy arriving after its re-send's
+            # successor), not a restarted plant. Fusing it would step the filter back; taking it
+            # for a time jump disarmed the vehicle in flight. The plant has moved on: no answer.
+            self.counters.late_sensors += 1
+            return
+        if usec < self._last_sensor_usec or reset:
             self._on_time_jump(usec)
         elif not self.lockstep and self._last_sensor_usec >= 0:
             # Real time: a sample arriving more than one control period later than the plant's

@@ -313,23 +313,44 @@ def arm_and_take_off(gcs: Gcs, z: StateSubscriber, alt_m: float, timeout_s: floa
     return wait_for(settled, timeout_s, f"hover at {alt_m} m", poll=0.2)  # type: ignore[return-value]
 
 
+def realtime_priority() -> list[str]:
+    """`chrt -f 50` where this user may use SCHED_FIFO (root, CAP_SYS_NICE, an rtprio limit),
+    else nothing. A real-time pair is run as PX4 SITL runs its loops, at real-time priority:
+    at normal priority on a 2-core machine loaded 4-5x over (the suite and other work beside
+    it), each hop waits for the scheduler and the plant <-> autopilot round trip reaches
+    20-40 ms, past the finite-time controller's delay margin (~20 ms in process, yaw first);
+    docs/faults.md has the figures."""
+    try:
+        ok = subprocess.run(["chrt", "-f", "50", "true"], capture_output=True).returncode == 0
+    except OSError:
+        ok = False
+    return ["chrt", "-f", "50"] if ok else []
+
+
 @pytest.mark.serial
 def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
-    plant_port, gcs_port, z_port = free_udp_port(), free_udp_port(), free_tcp_port()
+    plant_port, proxy_port = free_udp_port(), free_udp_port()
+    gcs_port, z_port = free_udp_port(), free_tcp_port()
+    rt = realtime_priority()
+    ap_rt = ["--priority", "50"] if rt else []  # the loop FIFO 50, its helper threads 49
     plant = Proc(["simplant", "--link", f"udpin:127.0.0.1:{plant_port}", "--scenario", "hover",
-                  "--seed", "3", "--realtime"], "simplant")  # fmt: skip
-    lossy = Faults(drop=0.05)
-    proxy = FaultProxy(("127.0.0.1", 0), ("127.0.0.1", plant_port), lossy, lossy, seed=7).start()
+                  "--seed", "3", "--realtime"], "simplant", prefix=rt)  # fmt: skip
+    # The proxy as its own process (it relays every datagram: in this test's process it would
+    # wait for the interpreter lock behind the zenoh subscriber's decoding).
+    proxy = Proc(["quadsil.faultproxy", "--listen", f"127.0.0.1:{proxy_port}",
+                  "--forward", f"127.0.0.1:{plant_port}", "--drop", "0.05", "--seed", "7"],
+                 "faultproxy", prefix=rt)  # fmt: skip
     ap = Proc(
-        ["autopilot", "--plant", f"udpout:127.0.0.1:{proxy.port}", "--realtime",
+        ["autopilot", "--plant", f"udpout:127.0.0.1:{proxy_port}", "--realtime",
          "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--api", "none",
          "--zenoh-listen", f"tcp/127.0.0.1:{z_port}",
-         "--params", hover_params(tmp_path, takeoff_alt_m=2.0)],
+         "--params", hover_params(tmp_path, takeoff_alt_m=2.0), *ap_rt],
         "autopilot",
     )  # fmt: skip
     gcs = Gcs(gcs_port)
     try:
-        with running(plant, ap):
+        # stopped plant first: a plant outliving the autopilot by 0.5 s counts zero-input steps
+        with running(ap, proxy, plant):
             gcs.wait_heartbeat(30)
             z = StateSubscriber(z_port)
             try:
@@ -339,12 +360,11 @@ def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
                 pts = z.truth_since(t_hold)
             finally:
                 z.close()
-            assert ap.alive() and plant.alive(), ap.output + plant.output
+            assert ap.alive() and plant.alive() and proxy.alive(), ap.output + plant.output
     finally:
         gcs.close()
-        proxy.stop()
-    st = proxy.stats
-    assert st.to_server.dropped > 0 and st.to_client.dropped > 0
+    st = _stats_line(proxy.output, "faultproxy: stats ")
+    assert st["to_server"]["dropped"] > 0 and st["to_client"]["dropped"] > 0, st
     # 5 s at 100 Hz of state: the stream kept coming through the loss
     assert len(pts) > 300, len(pts)
     # A lost sensor step is one missing IMU sample of 2 ms; a lost answer keeps the previous
@@ -355,7 +375,9 @@ def test_realtime_hover_under_5_percent_loss(tmp_path) -> None:
     dev = np.array(pts) - np.array(hold)
     horiz = float(np.hypot(dev[:, 0], dev[:, 1]).max())
     vert = float(np.abs(dev[:, 2]).max())
-    print(f"\nreal time, 5 % loss: drift {horiz:.3f} m horizontal, {vert:.3f} m vertical; {st}")
+    rt_note = "real-time priority" if rt else "normal priority (SCHED_FIFO not permitted)"
+    print(f"\nreal time, 5 % loss, {rt_note}: drift {horiz:.3f} m horizontal, {vert:.3f} m "
+          f"vertical; proxy {st}")  # fmt: skip
     assert horiz < 0.1 and vert < 0.15, (horiz, vert)
     plant_stats = _stats_line(plant.output, "simplant: stats ")
     assert plant_stats["zero_input_steps"] == 0, "never 0.5 s without controls"

@@ -124,3 +124,29 @@ def test_a_backlog_is_fused_but_only_the_newest_is_answered_in_real_time(ap) -> 
     # a re-sent step in the backlog is still answered (the plant waits for it in lockstep)
     ap.on_plant_messages([hil_sensor(10000), hil_sensor(12000)])
     assert c.duplicate_sensors == 1 and ap.sent[-2:] == [10000, 12000]
+
+
+def test_an_overtaken_sensor_step_is_dropped_not_taken_for_a_restart(ap) -> None:
+    ap.flight.arm(True, force=True)
+    ap.flight.landed_state = LANDED_IN_AIR
+    for k in range(4):
+        ap.on_sensor(hil_sensor(k * 2000))
+    imu = ap.estimator.counters["imu"]
+    sent = len(ap.sent)
+    # step 1 again, behind step 3 (a reordered datagram): before, a "time jump" that reset the
+    # estimator and disarmed the vehicle in flight
+    ap.on_sensor(hil_sensor(2000))
+    c = ap.counters
+    assert c.late_sensors == 1 and c.time_jumps == 0 and ap.flight.armed
+    assert ap.estimator.counters["imu"] == imu and len(ap.sent) == sent, "not fused, no answer"
+    ap.on_sensor(hil_sensor(8000))
+    assert ap.estimator.counters["imu"] == imu + 1  # the stream goes on
+    # A restarted plant: time back to 0 with the reset bit, or far back without it.
+    restart = hil_sensor(0)
+    restart.fields_updated |= 1 << 31
+    ap.on_sensor(restart)
+    assert c.time_jumps == 1 and not ap.flight.armed
+    for k in range(1, 200):
+        ap.on_sensor(hil_sensor(k * 2000))
+    ap.on_sensor(hil_sensor(0))  # 0.4 s back, no bit: a plant that restarted without saying
+    assert c.time_jumps == 2 and c.late_sensors == 1
