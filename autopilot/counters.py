@@ -9,8 +9,8 @@ from dataclasses import dataclass
 class Counters:
     sensors: int = 0
     duplicate_sensors: int = 0
-    stale_sensors: int = 0  # real time: fused, not ticked (a newer one was queued)
-    late_sensors: int = 0  # older than the last one, overtaken on the way: dropped
+    stale_sensors: int = 0  # late copies of earlier steps: neither fused nor answered
+    backlog_sensors: int = 0  # real time: fused, not ticked (a newer one was queued)
     time_jumps: int = 0
     control_ticks: int = 0
     deadline_misses: int = 0

@@ -65,9 +65,6 @@ HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
 MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
-# A HIL_SENSOR at most this much older than the last one (and without the reset bit) was
-# overtaken on the way, not sent by a restarted plant (which starts again at 0 with the bit).
-LATE_SENSOR_WINDOW_US = 100_000
 # The longest step the controller's explicit-Euler states take at once (its fastest observer,
 # L2 = 30 /s, stays well inside Euler's stability bound L dt < 2); the estimator clamps an IMU
 # gap the same way.
@@ -76,7 +73,7 @@ MAX_CONTROL_DT_S = 0.02
 
 def controller_dt_s(prev_t_s: float | None, t_s: float, period_s: float) -> float:
     """The time the controller's states must advance at this tick: the autopilot time since
-    its last update (a lost sensor step, or stale ones skipped in real time, make it 2-10
+    its last update (a lost sensor step, or backlog ones skipped in real time, make it 2-10
     periods), the period itself when on schedule (within 1 %: lockstep flights unchanged) or
     after a reset, and never more than MAX_CONTROL_DT_S. Advancing the observers one period
     for 4 ms of flight would read the missing 2 ms of response as a disturbance."""
@@ -86,6 +83,30 @@ def controller_dt_s(prev_t_s: float | None, t_s: float, period_s: float) -> floa
     if elapsed <= 0.0 or abs(elapsed - period_s) <= 0.01 * period_s:
         return period_s
     return min(elapsed, MAX_CONTROL_DT_S)
+
+
+# What a HIL_SENSOR's time says (sensor_time_kind).
+NEXT, DUPLICATE, STALE, RESTART = "next", "duplicate", "stale", "restart"
+# A sample older than the latest by at most this is a late datagram of the same plant run; a
+# plant that restarts without the reset bit (a foreign simulator) starts again near 0, far
+# further back. 0.5 s: more than a loopback or LAN datagram is ever held (FaultProxy's reorder
+# holds 20 ms), less than any restart.
+STALE_WINDOW_US = 500_000
+
+
+def sensor_time_kind(usec: int, last_usec: int, fields_updated: int) -> str:
+    """How to take a HIL_SENSOR stamped `usec` after the latest fused one (`last_usec`, -1
+    before the first): the same step again, a late copy of an earlier step, a restarted
+    plant (the reset bit, or time far back), or the next sample."""
+    if last_usec < 0:
+        return NEXT
+    if usec == last_usec:
+        return DUPLICATE  # a re-sent first sample after a restart keeps its reset bit
+    if fields_updated & HIL_SENSOR_RESET:
+        return RESTART
+    if usec < last_usec:
+        return STALE if last_usec - usec <= STALE_WINDOW_US else RESTART
+    return NEXT
 
 
 @dataclass
@@ -305,11 +326,12 @@ class Autopilot:
     # --- plant side: the tick ---------------------------------------------------------------
     def on_plant_messages(self, msgs: list) -> None:
         """One drain of the plant link, in order. In real time, a HIL_SENSOR with a newer one
-        queued behind it is stale: fused (the filter wants every IMU sample) but neither
+        queued behind it is backlog: fused (the filter wants every IMU sample) but neither
         ticked nor answered; the plant flies the latest controls it has anyway. A tick per
-        stale sample (~5x the cost of fusing it) is what kept a CPU-starved autopilot behind
+        backlog sample (~5x the cost of fusing it) is what kept a CPU-starved autopilot behind
         for good: its socket overflowed, the filter saw IMU gaps, and the controls it sent
-        answered sensors 0.1-0.3 s old (docs/faults.md). In lockstep every step is answered."""
+        answered sensors 0.1-0.3 s old (docs/faults.md). In lockstep every step is answered.
+        (`backlog_sensors`; a late copy of an earlier step is `stale_sensors`.)"""
         last = -1
         if not self.lockstep:
             for i in range(len(msgs) - 1, -1, -1):
@@ -317,14 +339,14 @@ class Autopilot:
                     last = i
                     break
         for i, msg in enumerate(msgs):
-            self.on_plant_message(msg, stale=i < last and msg.get_type() == "HIL_SENSOR")
+            self.on_plant_message(msg, backlog=i < last and msg.get_type() == "HIL_SENSOR")
 
-    def on_plant_message(self, msg: Any, stale: bool = False) -> None:
+    def on_plant_message(self, msg: Any, backlog: bool = False) -> None:
         self._plant_heard = True
         kind = msg.get_type()
         if kind == "HIL_SENSOR":
-            if stale:
-                self.on_stale_sensor(msg)
+            if backlog:
+                self.on_backlog_sensor(msg)
             else:
                 self.on_sensor(msg)
         elif kind == "HIL_GPS":
@@ -341,20 +363,18 @@ class Autopilot:
         """One HIL_SENSOR: fuse it, run the control tick if one is due, answer, then the rest."""
         t_rx = time.perf_counter()
         usec = int(msg.time_usec)
-        if usec == self._last_sensor_usec:
+        kind = sensor_time_kind(usec, self._last_sensor_usec, msg.fields_updated)
+        if kind == DUPLICATE:
             # The plant re-sent a step (our answer was lost): answer again, fuse nothing.
             self.counters.duplicate_sensors += 1
             self._send_controls(usec)
             return
-        reset = msg.fields_updated & HIL_SENSOR_RESET and self._last_sensor_usec >= 0
-        if not reset and 0 < self._last_sensor_usec - usec <= LATE_SENSOR_WINDOW_US:
-            # A step older than the last one, just behind it, without the reset bit: a datagram
-            # that was overtaken (reordered, or a held copy arriving after its re-send's
-            # successor), not a restarted plant. Fusing it would step the filter back; taking it
-            # for a time jump disarmed the vehicle in flight. The plant has moved on: no answer.
-            self.counters.late_sensors += 1
+        if kind == STALE:
+            # A late copy of an earlier step (reordered or delayed on the way): the plant has
+            # moved on, so neither fuse it nor answer it.
+            self.counters.stale_sensors += 1
             return
-        if usec < self._last_sensor_usec or reset:
+        if kind == RESTART:
             self._on_time_jump(usec)
         elif not self.lockstep and self._last_sensor_usec >= 0:
             # Real time: a sample arriving more than one control period later than the plant's
@@ -388,17 +408,17 @@ class Autopilot:
             self.timing.add("sensor_to_actuator_us", s2a_us)
         self.gc.after_send()  # the collector's turn, on schedule (quadsil.gcpolicy)
 
-    def on_stale_sensor(self, msg: Any) -> None:
+    def on_backlog_sensor(self, msg: Any) -> None:
         """Real time, a newer HIL_SENSOR already queued: fuse this one, no tick, no answer."""
         usec = int(msg.time_usec)
-        if usec <= self._last_sensor_usec or msg.fields_updated & HIL_SENSOR_RESET:
-            self.on_sensor(msg)  # a re-send or a time jump: the full path decides
+        if sensor_time_kind(usec, self._last_sensor_usec, msg.fields_updated) != NEXT:
+            self.on_sensor(msg)  # a re-send, a late copy or a restart: the full path decides
             return
         self._last_sensor_rx = time.perf_counter()
         self._last_sensor_usec = usec
         self._last_sensor_wall = time.monotonic()
         self.counters.sensors += 1
-        self.counters.stale_sensors += 1
+        self.counters.backlog_sensors += 1
         self._last_imu = plant_codec.imu_from_hil_sensor(msg)
         self.estimator.on_imu(self._last_imu)
 

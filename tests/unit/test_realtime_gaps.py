@@ -117,36 +117,32 @@ def test_a_backlog_is_fused_but_only_the_newest_is_answered_in_real_time(ap) -> 
     assert ap.estimator.counters["imu"] - imu_before == 5, "every sample fused"
     if ap.lockstep:
         assert ap.sent == [0, 2000, 4000, 6000, 8000, 10000], "lockstep: every step answered"
-        assert c.control_ticks == 6 and c.stale_sensors == 0
+        assert c.control_ticks == 6 and c.backlog_sensors == 0
     else:
         assert ap.sent == [0, 10000], "real time: the newest only"
-        assert c.control_ticks == 2 and c.stale_sensors == 4
+        assert c.control_ticks == 2 and c.backlog_sensors == 4
     # a re-sent step in the backlog is still answered (the plant waits for it in lockstep)
     ap.on_plant_messages([hil_sensor(10000), hil_sensor(12000)])
     assert c.duplicate_sensors == 1 and ap.sent[-2:] == [10000, 12000]
 
 
 def test_an_overtaken_sensor_step_is_dropped_not_taken_for_a_restart(ap) -> None:
+    # autopilot.loop.sensor_time_kind classifies (tests/unit/test_sensor_time.py); here the loop
+    # acts on it, also from the real-time backlog path
     ap.flight.arm(True, force=True)
     ap.flight.landed_state = LANDED_IN_AIR
     for k in range(4):
         ap.on_sensor(hil_sensor(k * 2000))
     imu = ap.estimator.counters["imu"]
     sent = len(ap.sent)
-    # step 1 again, behind step 3 (a reordered datagram): before, a "time jump" that reset the
-    # estimator and disarmed the vehicle in flight
-    ap.on_sensor(hil_sensor(2000))
+    # step 1 again, queued behind step 3 and behind a newer one in the same drain (reordered):
+    # taken for a time jump it reset the estimator and disarmed the vehicle in flight
+    ap.on_plant_messages([hil_sensor(2000), hil_sensor(8000)])
     c = ap.counters
-    assert c.late_sensors == 1 and c.time_jumps == 0 and ap.flight.armed
-    assert ap.estimator.counters["imu"] == imu and len(ap.sent) == sent, "not fused, no answer"
-    ap.on_sensor(hil_sensor(8000))
-    assert ap.estimator.counters["imu"] == imu + 1  # the stream goes on
-    # A restarted plant: time back to 0 with the reset bit, or far back without it.
-    restart = hil_sensor(0)
+    assert c.stale_sensors == 1 and c.time_jumps == 0 and ap.flight.armed
+    assert ap.estimator.counters["imu"] == imu + 1, "the late one not fused, the next one is"
+    assert ap.sent[sent:] == [8000], "no answer to the late one"
+    restart = hil_sensor(0)  # a restarted plant: time back to 0 with the reset bit
     restart.fields_updated |= 1 << 31
-    ap.on_sensor(restart)
+    ap.on_plant_messages([restart])
     assert c.time_jumps == 1 and not ap.flight.armed
-    for k in range(1, 200):
-        ap.on_sensor(hil_sensor(k * 2000))
-    ap.on_sensor(hil_sensor(0))  # 0.4 s back, no bit: a plant that restarted without saying
-    assert c.time_jumps == 2 and c.late_sensors == 1
