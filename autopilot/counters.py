@@ -10,7 +10,7 @@ class Counters:
     sensors: int = 0
     duplicate_sensors: int = 0
     stale_sensors: int = 0  # late copies of earlier steps: neither fused nor answered
-    backlog_sensors: int = 0  # real time: fused, not ticked (a newer one was queued)
+    backlog_sensors: int = 0  # real time: fused and answered, not ticked (the loop was behind)
     time_jumps: int = 0
     control_ticks: int = 0
     deadline_misses: int = 0

@@ -65,6 +65,9 @@ HOUSEKEEPING_S = 0.005  # the GCS side needs no more, the lockstep loop does
 MAV_TYPE_GCS = mav.MAV_TYPE_GCS
 
 ZERO_U: Inputs = (0.0, 0.0, 0.0, 0.0)
+# Real time: this many HIL_SENSORs waiting in one drain means the loop is behind (two is the
+# plant sending a late step and the next at once): all but the newest are fused, not ticked.
+BACKLOG_MIN = 3
 # The longest step the controller's explicit-Euler states take at once (its fastest observer,
 # L2 = 30 /s, stays well inside Euler's stability bound L dt < 2); the estimator clamps an IMU
 # gap the same way.
@@ -325,21 +328,21 @@ class Autopilot:
 
     # --- plant side: the tick ---------------------------------------------------------------
     def on_plant_messages(self, msgs: list) -> None:
-        """One drain of the plant link, in order. In real time, a HIL_SENSOR with a newer one
-        queued behind it is backlog: fused (the filter wants every IMU sample) but neither
-        ticked nor answered; the plant flies the latest controls it has anyway. A tick per
-        backlog sample (~5x the cost of fusing it) is what kept a CPU-starved autopilot behind
+        """One drain of the plant link, in order. In real time, when BACKLOG_MIN or more
+        HIL_SENSORs are waiting, all but the newest are backlog: fused (the filter wants every
+        IMU sample) and answered with the controls in force, but not ticked. A tick per
+        queued sample (~5x the cost of fusing it) is what kept a CPU-starved autopilot behind
         for good: its socket overflowed, the filter saw IMU gaps, and the controls it sent
-        answered sensors 0.1-0.3 s old (docs/faults.md). In lockstep every step is answered.
+        answered sensors 0.1-0.3 s old (docs/faults.md). Two at once is the plant catching up
+        one late step: both ticked. In lockstep every step is ticked.
         (`backlog_sensors`; a late copy of an earlier step is `stale_sensors`.)"""
-        last = -1
+        newest = -1
         if not self.lockstep:
-            for i in range(len(msgs) - 1, -1, -1):
-                if msgs[i].get_type() == "HIL_SENSOR":
-                    last = i
-                    break
+            idx = [i for i, m in enumerate(msgs) if m.get_type() == "HIL_SENSOR"]
+            if len(idx) >= BACKLOG_MIN:
+                newest = idx[-1]
         for i, msg in enumerate(msgs):
-            self.on_plant_message(msg, backlog=i < last and msg.get_type() == "HIL_SENSOR")
+            self.on_plant_message(msg, backlog=i < newest and msg.get_type() == "HIL_SENSOR")
 
     def on_plant_message(self, msg: Any, backlog: bool = False) -> None:
         self._plant_heard = True
@@ -409,18 +412,22 @@ class Autopilot:
         self.gc.after_send()  # the collector's turn, on schedule (quadsil.gcpolicy)
 
     def on_backlog_sensor(self, msg: Any) -> None:
-        """Real time, a newer HIL_SENSOR already queued: fuse this one, no tick, no answer."""
+        """Real time, newer HIL_SENSORs already queued: fuse this one and answer it with the
+        controls in force (every sample is answered), no control tick."""
         usec = int(msg.time_usec)
         if sensor_time_kind(usec, self._last_sensor_usec, msg.fields_updated) != NEXT:
             self.on_sensor(msg)  # a re-send, a late copy or a restart: the full path decides
             return
-        self._last_sensor_rx = time.perf_counter()
+        t_rx = self._last_sensor_rx = time.perf_counter()
         self._last_sensor_usec = usec
         self._last_sensor_wall = time.monotonic()
         self.counters.sensors += 1
         self.counters.backlog_sensors += 1
         self._last_imu = plant_codec.imu_from_hil_sensor(msg)
         self.estimator.on_imu(self._last_imu)
+        self._send_controls(usec)
+        if self.timing is not None:  # every answer timed; this one's is fusion and send only
+            self.timing.add("sensor_to_actuator_us", (time.perf_counter() - t_rx) * 1e6)
 
     def _on_time_jump(self, usec: int) -> None:
         self.counters.time_jumps += 1

@@ -5,8 +5,9 @@ a CPU-starved machine, does to the gyro low-pass, the controller's time step and
   for it (it did, and threw the filtered rate to 2.8x the true one for a sample).
 - The controller advances its observers by the autopilot time since its last update, not one
   period, after a lost step.
-- In real time, a drain holding several HIL_SENSORs fuses all of them but ticks and answers
-  only the newest (the stale ones cost ~5x the fusion each, and kept a slowed autopilot behind).
+- In real time, a drain holding three or more HIL_SENSORs fuses and answers all of them but
+  ticks only the newest (a tick per queued sample costs ~5x its fusion and kept a slowed
+  autopilot behind).
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ def test_a_lost_sensor_step_advances_the_controller_two_periods(ap) -> None:
     assert rec.dts == pytest.approx([PERIOD_S, PERIOD_S, PERIOD_S, 2 * PERIOD_S, PERIOD_S])
 
 
-def test_a_backlog_is_fused_but_only_the_newest_is_answered_in_real_time(ap) -> None:
+def test_a_backlog_is_fused_and_answered_but_only_the_newest_ticked_in_real_time(ap) -> None:
     ap.on_plant_messages([hil_sensor(0)])
     backlog = [hil_sensor(k * 2000) for k in range(1, 6)]
     imu_before = ap.estimator.counters["imu"]
@@ -115,15 +116,17 @@ def test_a_backlog_is_fused_but_only_the_newest_is_answered_in_real_time(ap) -> 
     c = ap.counters
     assert c.sensors == 6
     assert ap.estimator.counters["imu"] - imu_before == 5, "every sample fused"
+    assert ap.sent == [0, 2000, 4000, 6000, 8000, 10000], "every sample answered"
     if ap.lockstep:
-        assert ap.sent == [0, 2000, 4000, 6000, 8000, 10000], "lockstep: every step answered"
         assert c.control_ticks == 6 and c.backlog_sensors == 0
     else:
-        assert ap.sent == [0, 10000], "real time: the newest only"
-        assert c.control_ticks == 2 and c.backlog_sensors == 4
-    # a re-sent step in the backlog is still answered (the plant waits for it in lockstep)
-    ap.on_plant_messages([hil_sensor(10000), hil_sensor(12000)])
-    assert c.duplicate_sensors == 1 and ap.sent[-2:] == [10000, 12000]
+        assert c.control_ticks == 2 and c.backlog_sensors == 4, "real time: the newest ticked"
+    # two at once (the plant catching up one late step): both ticked
+    ap.on_plant_messages([hil_sensor(12000), hil_sensor(14000)])
+    assert c.control_ticks == (8 if ap.lockstep else 4)
+    # a re-sent step in a backlog is answered again, not fused
+    ap.on_plant_messages([hil_sensor(14000), hil_sensor(16000), hil_sensor(18000)])
+    assert c.duplicate_sensors == 1 and ap.sent[-3:] == [14000, 16000, 18000]
 
 
 def test_an_overtaken_sensor_step_is_dropped_not_taken_for_a_restart(ap) -> None:
