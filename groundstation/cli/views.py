@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from groundstation.cli.app import app, err, fail, get_opts, out
-from groundstation.link import GsError
+from groundstation.link import GsError, UsageError
 
 
 @app.command()
@@ -48,30 +48,43 @@ def watch(
             max=64,
         ),
     ] = 1,
+    source: Annotated[
+        str,
+        typer.Option(
+            help="auto: quadsil's zenoh telemetry, else (none within 2 s: PX4, ArduPilot) the "
+            "MAVLink view on --link; zenoh; mavlink"
+        ),
+    ] = "auto",
 ) -> None:
     """Live view of the zenoh telemetry: tracking, errors, inputs vs limits, observers, timing.
 
     Shows every vehicle it hears (a row per sysid; one vehicle: the full view); the global
-    --sysid selects one.
+    --sysid selects one. A vehicle without zenoh telemetry (PX4, ArduPilot): the MAVLink view
+    (mode, armed, landed, position from home, attitude, battery, GPS, messages) on --link.
     """
-    from groundstation.watch import run_watch
+    from groundstation.watch import SOURCES, run_watch
 
     o = get_opts(ctx)
+    if source not in SOURCES:
+        raise fail(UsageError(f"--source {source!r}: one of {', '.join(SOURCES)}"))
     picked = ctx.parent is not None and ctx.parent.get_parameter_source("sysid").name != "DEFAULT"
     try:
-        run_watch(o, duration, hz, out, all_vehicles=not picked, vehicles=vehicles)
+        run_watch(o, duration, hz, out, all_vehicles=not picked, vehicles=vehicles, source=source)
     except GsError as e:
         raise fail(e) from None
 
 
 @app.command()
 def plot(
-    log: Annotated[Path, typer.Argument(help="OUT.telemetry.jsonl (or OUT / OUT.tlog)")],
+    log: Annotated[
+        Path, typer.Argument(help="OUT.telemetry.jsonl (or OUT / OUT.tlog / any tlog / a .ulg)")
+    ],
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="figure folder [default: next to LOG]")
     ] = None,
 ) -> None:
-    """Paper-style figures (PNG) and a metrics summary (JSON + table) from a recording."""
+    """Paper-style figures (PNG) and a metrics summary (JSON + table) from a recording, a
+    tlog or an onboard ULog (PX4's, or quadsil's from `gs log download`)."""
     from groundstation import plot as plot_mod
 
     try:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -56,6 +57,7 @@ class Stack:
             api_bind_port=free_udp_port(),
             zenoh_port=free_tcp_port(),
             log_dir=tmp / "logs",
+            flight_log=True,  # as `gs sitl` (its default): a ULog of the flight below
         )
         self.sitl = Sitl(self.cfg).start()
         self.link = self.cfg.gcs_listen_url
@@ -262,6 +264,20 @@ def test_hold_then_land(stack) -> None:
     assert stack.truth_enu()[2] < 0.15
 
 
+def test_flight_log_listed(stack) -> None:
+    """Issue 17: the stack's autopilot logged the flight above (a ULog in LOG_DIR/log, as PX4
+    SITL's log/, that pyulog reads), and `gs log list` finds it over LOG_REQUEST_LIST with its
+    size (the download itself is tests/unit/test_gs_logs.py's: megabytes over LOG_DATA)."""
+    from pyulog import ULog
+
+    ulgs = list((stack.cfg.log_dir / "log").rglob("*.ulg"))
+    assert len(ulgs) == 1, ulgs
+    assert "vehicle_state" in {d.name for d in ULog(str(ulgs[0])).data_list}
+    r = gs("log", "list", link=stack.link)
+    assert r.returncode == 0, r.stderr
+    assert re.search(rf"│ 0 +│ {ulgs[0].stat().st_size} +│", r.stdout), r.stdout
+
+
 def test_usage_errors_exit_2(tmp_path) -> None:
     r = gs("trajectory", "spiral", link="udpin:127.0.0.1:1")
     assert r.returncode == 2 and "unknown trajectory 'spiral'" in r.stderr
@@ -283,5 +299,9 @@ def test_no_vehicle_answers_within_the_timeout() -> None:
 
 
 def test_watch_without_telemetry_fails_clearly() -> None:
-    r = gs("--zenoh-connect", f"tcp/127.0.0.1:{free_tcp_port()}", "watch", gtimeout=1.0)
+    """Neither zenoh telemetry nor, after it, a MAVLink vehicle: both said, exit 1."""
+    nowhere = f"udpin:127.0.0.1:{free_udp_port()}"
+    r = gs("--zenoh-connect", f"tcp/127.0.0.1:{free_tcp_port()}", "watch", link=nowhere,
+           gtimeout=1.0)  # fmt: skip
     assert r.returncode == 1 and "no telemetry on zenoh" in r.stderr, r.stderr
+    assert "no vehicle heartbeat" in r.stderr, r.stderr
