@@ -275,8 +275,9 @@ def _rel_alt(lk: VehicleLink) -> float:
 
 @all_targets
 def _known_px4_sih_failure(target: Target, body, what: str) -> None:
-    """Run `body`; on PX4 SIH only, an assertion failure is a known one of the end of
-    session 3 (session note, #17: takeoff reached 1.8 of 3 m; IMU down -8.6 m/s2): xfail.
+    """Run `body`; on PX4 SIH only, an assertion failure is xfail: SIH's own physics (its
+    take-off reaches 1.4-2.3 of 3 m; its IMU reads -10.4 to -10.6 m/s2 at rest). The same
+    checks pass on PX4 flying simplant, so they are SIH's, not the checks' or quadsil's.
     Every other target, and any other error, fails as usual."""
     try:
         body()

@@ -152,11 +152,6 @@ def test_goto_north_east_up(stack) -> None:
     stack.wait(lambda: math.dist(stack.truth_enu(), target) < 0.25, 30, f"ENU {target}")
 
 
-@pytest.mark.xfail(
-    reason="known failure at the end of session 3 (also before the gs cli cut): the vehicle "
-    "is disarmed in AUTO.LOITER when the offboard setpoints come; to fix (session note, #14)",
-    strict=False,
-)
 def test_offboard_setpoints_from_stdin(stack) -> None:
     env = dict(os.environ, MAVLINK20="1")
     r = subprocess.run(
