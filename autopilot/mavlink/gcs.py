@@ -185,6 +185,8 @@ class GcsEndpoint:
         else:
             return False
         self.hz[name] = math.nan  # applied anew even at the same rate (PX4 restarts it)
+        # no clock here: planned at the last plan's time (the radio factor's timeout is looked
+        # at again at the next pass of streams())
         self.replan(self._next_plan_s - REPLAN_S)
         return True
 

@@ -20,6 +20,9 @@ and its counters, so GcsEndpoint, the router and the services work on either unc
   far behind is disconnected (it does not read; it may reconnect). `tx_room()` says how many
   bytes can still be sent without waiting, so bulk senders (the parameter list) pace
   themselves to the line, as PX4's do with get_free_tx_buf().
+
+Over 400 lines: three transports (TCP server, TCP client, serial) around one core (per-peer
+parsing, queues, pacing, one poll set), each too small for a module of its own.
 """
 
 from __future__ import annotations
