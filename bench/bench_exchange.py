@@ -1,7 +1,7 @@
 """CPU cost of one lockstep exchange, split by side, with no sockets and no wake-ups.
 
     .venv/bin/python -m bench.bench_exchange [--steps 5000] [--zenoh] [--profile plant|autopilot]
-        [--codec]
+        [--codec] [--hash]
 
 The real objects of both processes in one interpreter: simplant's `HilServer` (its encoder,
 datagram parser and plant step) and the autopilot built by `autopilot.cli.build()` (its plant
@@ -154,6 +154,41 @@ def step_pair(srv, ap, cap, k: int) -> None:
     plant_receive(srv, cap, k)
 
 
+# The bit-identity check (issue 19: "without changing a single output bit"): both phases of
+# `gs bench` (groundstation/bench/phases.py: hover from the ground on the EKF, the paper's
+# scenario and reference on the paper's EKF file), every datagram of both sides hashed.
+PAPER_PARAMS = (
+    '[estimator]\nname = "ekf"\nparams = "{ekf}"\n\n[flight]\nautostart_trajectory = "paper"\n'
+)
+HASH_PHASES = (("hover", HOVER_PARAMS), ("paper", PAPER_PARAMS))
+
+
+def lockstep_hash(steps: int = 2500) -> str:
+    """sha256 over every byte both sides send in `steps` exchanges of each phase (the plant's
+    datagrams, the autopilot's answers) and the plant's final true state: equal hashes = a
+    bit-identical lockstep flight. Same code as the processes' lockstep hot path (`_encode`,
+    the plant link's parse, `on_plant_message`, `_handle_datagram`, `_advance`); only the
+    sockets are left out."""
+    import hashlib
+
+    ekf = Path(__file__).resolve().parents[1] / "experiments" / "sil" / "estimator_paper.toml"
+    h = hashlib.sha256()
+    for scenario, params in HASH_PHASES:
+        with tempfile.TemporaryDirectory() as d:
+            srv, ap, cap = build_pair(Path(d), False, 500.0, params.format(ekf=ekf), scenario)
+            try:
+                for k in range(steps):
+                    data = b"".join(srv._encode(k))
+                    h.update(data)
+                    autopilot_receive(ap, data)
+                    h.update(b"".join(cap.out))
+                    plant_receive(srv, cap, k)
+            finally:
+                ap.close()
+            h.update(repr(srv.state).encode())
+    return h.hexdigest()
+
+
 def codec_costs(n: int = 20000) -> dict[str, float]:
     """us per call, best of 5: pymavlink's pack/parse of HIL_SENSOR and HIL_ACTUATOR_CONTROLS
     against quadsil.hilcodec's."""
@@ -204,7 +239,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zenoh", action="store_true", help="telemetry session on (default off)")
     p.add_argument("--profile", choices=("plant", "autopilot"))
     p.add_argument("--codec", action="store_true", help="also pymavlink vs hilcodec per frame")
+    p.add_argument("--hash", action="store_true",
+                   help="only the bit-identity check: sha256 of a fixed lockstep flight's bytes")
     a = p.parse_args(argv)
+    if a.hash:
+        print(f"lockstep sha256 ({2500} exchanges x {len(HASH_PHASES)} phases): {lockstep_hash()}")
+        return 0
     r = run(a.steps, a.zenoh, a.profile)
     serial = r["plant_us"] + r["autopilot_to_send_us"]
     print(
