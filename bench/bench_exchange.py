@@ -239,8 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zenoh", action="store_true", help="telemetry session on (default off)")
     p.add_argument("--profile", choices=("plant", "autopilot"))
     p.add_argument("--codec", action="store_true", help="also pymavlink vs hilcodec per frame")
-    p.add_argument("--hash", action="store_true",
-                   help="only the bit-identity check: sha256 of a fixed lockstep flight's bytes")
+    p.add_argument(
+        "--hash",
+        action="store_true",
+        help="only the bit-identity check: sha256 of a fixed lockstep flight's bytes",
+    )
     a = p.parse_args(argv)
     if a.hash:
         print(f"lockstep sha256 ({2500} exchanges x {len(HASH_PHASES)} phases): {lockstep_hash()}")

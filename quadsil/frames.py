@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -109,6 +110,23 @@ def rotmat_internal(phi: float, theta: float, psi: float) -> tuple[Vec3, Vec3, V
     )
 
 
+_rot_memo: tuple = ((), ())  # (eta tuple, its rows): the last attitude asked for, by identity
+
+
+def rotmat_of_euler(eta: tuple[float, float, float]) -> tuple[Vec3, Vec3, Vec3]:
+    """`rotmat_internal(*eta)`, remembered for the last `eta` tuple *object*: the plant's
+    sensor model and its truth encoder ask for the same state's attitude each step. Keyed by
+    identity, not value (0.0 == -0.0, but their sines differ in sign); the memo holds a
+    reference, so the id cannot be reused by another tuple meanwhile."""
+    global _rot_memo
+    last, rows = _rot_memo
+    if last is eta:
+        return rows
+    rows = rotmat_internal(eta[0], eta[1], eta[2])
+    _rot_memo = (eta, rows)
+    return rows
+
+
 def quat_ned_frd_from_internal(eta: Sequence[float]) -> Quat:
     """Internal attitude (phi, theta, psi) -> quaternion of R_ned_frd as MAVLink sends it."""
     return euler_to_quat(*euler_internal_to_ned(eta))
@@ -130,30 +148,35 @@ class GeoOrigin:
     lon_deg: float = 8.545594
     alt_m: float = 488.0
 
+    @cached_property
+    def _trig(self) -> tuple[float, float, float, float]:
+        """(lat0 rad, lon0 rad, sin lat0, cos lat0): the same values each projection computed
+        itself before (the plant projects every step); not fields, so not in eq/hash/repr."""
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        return lat0, lon0, math.sin(lat0), math.cos(lat0)
+
     def ned_to_geodetic(self, north_m: float, east_m: float, down_m: float) -> Vec3:
         """Local NED (m) -> (lat_deg, lon_deg, alt_m AMSL). PX4 map projection, inverse."""
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        lat0, lon0, sin_lat0, cos_lat0 = self._trig
         x_rad, y_rad = north_m / EARTH_RADIUS_M, east_m / EARTH_RADIUS_M
         c = math.hypot(x_rad, y_rad)
         if c == 0.0:
             lat, lon = lat0, lon0
         else:
             sin_c, cos_c = math.sin(c), math.cos(c)
-            lat = math.asin(cos_c * math.sin(lat0) + x_rad * sin_c * math.cos(lat0) / c)
-            lon = lon0 + math.atan2(
-                y_rad * sin_c, c * math.cos(lat0) * cos_c - x_rad * math.sin(lat0) * sin_c
-            )
+            lat = math.asin(cos_c * sin_lat0 + x_rad * sin_c * cos_lat0 / c)
+            lon = lon0 + math.atan2(y_rad * sin_c, c * cos_lat0 * cos_c - x_rad * sin_lat0 * sin_c)
         return (math.degrees(lat), math.degrees(lon), self.alt_m - down_m)
 
     def geodetic_to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> Vec3:
         """(lat_deg, lon_deg, alt_m AMSL) -> local NED (m). PX4 map projection, forward."""
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        _, lon0, sin_lat0, cos_lat0 = self._trig
         lat, lon = math.radians(lat_deg), math.radians(lon_deg)
         sin_lat, cos_lat = math.sin(lat), math.cos(lat)
         cos_dlon = math.cos(lon - lon0)
-        arg = max(-1.0, min(1.0, math.sin(lat0) * sin_lat + math.cos(lat0) * cos_lat * cos_dlon))
+        arg = max(-1.0, min(1.0, sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_dlon))
         c = math.acos(arg)
         k = 1.0 if abs(c) < 1e-12 else c / math.sin(c)
-        north = k * (math.cos(lat0) * sin_lat - math.sin(lat0) * cos_lat * cos_dlon)
+        north = k * (cos_lat0 * sin_lat - sin_lat0 * cos_lat * cos_dlon)
         east = k * cos_lat * math.sin(lon - lon0)
         return (north * EARTH_RADIUS_M, east * EARTH_RADIUS_M, self.alt_m - alt_m)

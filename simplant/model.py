@@ -33,6 +33,7 @@ from simplant.model_params import (  # noqa: F401  (re-exported: simplant.model.
     make_params,
 )
 from simplant.rigid_body import derivative_rigid_body
+from simplant.rk4_paper import make_rk4_paper
 
 _sin, _cos = math.sin, math.cos
 
@@ -159,10 +160,27 @@ def rk4_step(
     )
 
 
+def rk4_fn(p: ModelParams) -> Callable[[State, Inputs, float, float, DisturbanceFn | None], State]:
+    """`rk4(s, u, t_s, h_s, dist)`: `rk4_step` with p's derivative bound; for the paper's
+    kinematics the written-out `simplant.rk4_paper` (bit-identical, no call per stage)."""
+    if not p.rigid_body:
+        return make_rk4_paper(p)
+
+    def rk4(s: State, u: Inputs, t_s: float, h_s: float, dist: DisturbanceFn | None) -> State:
+        return rk4_step(derivative_rigid_body, s, u, p, t_s, h_s, dist)
+
+    return rk4
+
+
 def saturate(u: Inputs, thrust_max_n: float, moment_max: float) -> Inputs:
     """Actuator saturation: u1 in [0, thrust_max_n], |u2|, |u3|, |u4| <= moment_max.
     Non-finite entries count as 0 (the wire contract's rule)."""
-    u1, u2, u3, u4 = (float(v) if math.isfinite(v) else 0.0 for v in u)
+    fin = math.isfinite
+    u1, u2, u3, u4 = u  # written out: a generator here cost more than the clamps
+    u1 = float(u1) if fin(u1) else 0.0
+    u2 = float(u2) if fin(u2) else 0.0
+    u3 = float(u3) if fin(u3) else 0.0
+    u4 = float(u4) if fin(u4) else 0.0
     return (
         0.0 if u1 < 0.0 else thrust_max_n if u1 > thrust_max_n else u1,
         -moment_max if u2 < -moment_max else moment_max if u2 > moment_max else u2,

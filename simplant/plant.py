@@ -91,6 +91,8 @@ class Plant:
         sc = self.scenario
         self.params = model.make_params(self.vehicle, None if ideal else sc.uncertainty)
         self._f = model.derivative_fn(self.params)
+        self._rk4 = model.rk4_fn(self.params)  # the same steps as rk4_step(self._f, ...)
+        self._substeps: tuple[tuple[float, float], int] = ((-1.0, 0.0), 0)  # last (dt, rate), n
         self._ground_on = sc.ground.enabled
         self._ground_z = sc.ground.height_m
         self.reset()
@@ -159,19 +161,22 @@ class Plant:
 
     def step(self, u_cmd, dt_s: float) -> PlantState:
         """Advance by dt_s with u_cmd = (u1 N, u2, u3, u4) held; saturation applied here."""
-        n = self.substeps(dt_s)
-        u_c: Inputs = tuple(float(v) for v in u_cmd)  # type: ignore[assignment]
+        last, n = self._substeps
+        if last != (dt_s, self.physics_rate_hz):
+            n = self.substeps(dt_s)
+            self._substeps = ((dt_s, self.physics_rate_hz), n)
+        u_c: Inputs = tuple(map(float, u_cmd))  # type: ignore[assignment]
         if len(u_c) != 4:
             raise ValueError(f"u_cmd needs 4 values, got {len(u_c)}")
         v = self.vehicle
         u_a = model.saturate(u_c, v.thrust_max_n, v.moment_max)
-        f, p, dist, h = self._f, self.params, self._dist, self.physics_period_s
+        dist, h = self._dist, self.physics_period_s
         s, k = self._s, self._k
-        rk4 = model.rk4_step
+        rk4 = self._rk4
         was_flying, v0 = not self._on_ground, s[3:6]
         if not self._ground_on:
             for _ in range(n):
-                s = rk4(f, s, u_a, p, k * h, h, dist)
+                s = rk4(s, u_a, k * h, h, dist)
                 k += 1
         else:
             for _ in range(n):
@@ -212,7 +217,7 @@ class Plant:
             if self._free_vertical_accel(s, u, t_s) <= 0.0:
                 return s  # the normal force carries the rest: it stays put
             self._on_ground = False  # lift-off
-        s = model.rk4_step(self._f, s, u, self.params, t_s, h, self._dist)
+        s = self._rk4(s, u, t_s, h, self._dist)
         if s[2] < self._ground_z:
             # inelastic touchdown: stops on the plane
             self._on_ground = True

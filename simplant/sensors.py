@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadsil import atmosphere, wire
-from quadsil.frames import GeoOrigin, enu_to_ned, flu_to_frd, ned_to_enu, rotmat_internal
+from quadsil.frames import GeoOrigin, enu_to_ned, flu_to_frd, ned_to_enu, rotmat_of_euler
 from simplant.config import SensorParams
 
 Vec3 = tuple[float, float, float]
@@ -139,14 +139,14 @@ class SensorModel:
         velocity_mps, euler_rad, body_rate_radps, accel_mps2)."""
         p = self.params
         t_us = round(truth.t_s * 1e6)
-        phi, th, psi = truth.euler_rad
-        rows = rotmat_internal(phi, th, psi)  # body FLU -> world ENU
+        # body FLU -> world ENU (the truth encoder asks for the same: computed once)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotmat_of_euler(truth.euler_rad)
 
         def to_body(v: Vec3) -> Vec3:  # world ENU -> body FLU: R^T v
             return (
-                rows[0][0] * v[0] + rows[1][0] * v[1] + rows[2][0] * v[2],
-                rows[0][1] * v[0] + rows[1][1] * v[1] + rows[2][1] * v[2],
-                rows[0][2] * v[0] + rows[1][2] * v[1] + rows[2][2] * v[2],
+                r00 * v[0] + r10 * v[1] + r20 * v[2],
+                r01 * v[0] + r11 * v[1] + r21 * v[2],
+                r02 * v[0] + r12 * v[1] + r22 * v[2],
             )
 
         a = truth.accel_mps2

@@ -72,8 +72,8 @@ class Truth:
 
 def truth_from_state(state: Any, home: frames.GeoOrigin, gravity_mps2: float) -> Truth:
     """PlantState (world ENU, body FLU, ZYX Euler) -> the truth fields, MAVLink frames."""
-    phi, theta, psi = state.euler_rad
-    r = frames.rotmat_internal(phi, theta, psi)  # rows: body FLU -> world ENU
+    eta = state.euler_rad
+    r = frames.rotmat_of_euler(eta)  # rows: body FLU -> world ENU (the sensors' too: memo)
     v_enu = state.velocity_mps
     a = state.accel_mps2
     f_enu = (a[0], a[1], a[2] + gravity_mps2)  # specific force = a - g, g = -g e3 in ENU
@@ -82,7 +82,7 @@ def truth_from_state(state: Any, home: frames.GeoOrigin, gravity_mps2: float) ->
     ned = frames.enu_to_ned(state.position_m)
     lat, lon, alt = home.ned_to_geodetic(*ned)
     return Truth(
-        q_ned_frd=frames.quat_ned_frd_from_internal((phi, theta, psi)),
+        q_ned_frd=frames.quat_ned_frd_from_internal(eta),
         rate_frd_radps=frames.flu_to_frd(state.body_rate_radps),
         position_ned_m=ned,
         velocity_ned_mps=frames.enu_to_ned(v_enu),

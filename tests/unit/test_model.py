@@ -313,3 +313,24 @@ def test_seeded_runs_repeat_and_seeds_differ():
     a.reset()
     assert _trace(a) == ta
     assert any(st.on_ground is False for st, _ in ta)  # the gust scenario does lift off
+
+
+def test_written_out_paper_rk4_is_bit_identical_to_rk4_step():
+    """simplant.rk4_paper (the plant's hot path) against rk4_step(derivative_paper): the same
+    floats to the last bit, with and without the disturbance, for an anisotropic inertia and
+    random states, inputs and times."""
+    from simplant.rk4_paper import make_rk4_paper
+
+    rng = np.random.default_rng(7)
+    plant = Plant.from_files(scenario="paper", seed=1)
+    p = dataclasses.replace(plant.params, jx=0.011, jy=0.017, jz=0.023)
+    fast = make_rk4_paper(p)
+    assert model.rk4_fn(p).__qualname__.startswith("make_rk4_paper")  # the plant uses it
+    for i in range(500):
+        s = tuple(float(v) for v in rng.uniform(-3.0, 3.0, 12))
+        u = tuple(float(v) for v in rng.uniform(-9.0, 9.0, 4))
+        t, h = float(rng.uniform(0.0, 20.0)), 0.001
+        dist = plant._dist if i % 2 else None
+        want = model.rk4_step(model.derivative_paper, s, u, p, t, h, dist)
+        got = fast(s, u, t, h, dist)
+        assert [v.hex() for v in got] == [v.hex() for v in want]
