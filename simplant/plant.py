@@ -32,7 +32,9 @@ ZERO4: Inputs = (0.0, 0.0, 0.0, 0.0)
 TOUCHDOWN_STOP_S = 0.05
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class PlantState:
     """True state after a step, internal frame (world ENU, body FLU, z up), with the inputs
     and the uncertainty/disturbance terms that entered the derivative at this state, so a

@@ -23,7 +23,9 @@ from simplant.config import SensorParams
 Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class ImuSample:
     """One HIL_SENSOR's content (MAVLink frames, SI units as the message wants)."""
 
@@ -38,7 +40,9 @@ class ImuSample:
     fields_updated: int  # quadsil.wire HIL_SENSOR_* bits
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class GpsSample:
     """One HIL_GPS's content (degrees, metres AMSL, NED m/s)."""
 
@@ -53,7 +57,9 @@ class GpsSample:
     satellites_visible: int
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class SensorFrame:
     imu: ImuSample
     gps: GpsSample | None  # None unless a GPS fix is due at this sample

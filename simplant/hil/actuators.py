@@ -23,7 +23,9 @@ Inputs = tuple[float, float, float, float]
 ZERO_INPUTS: Inputs = (0.0, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class Actuators:
     """One decoded HIL_ACTUATOR_CONTROLS."""
 

@@ -55,7 +55,9 @@ def _u16(x: float) -> int:
     return _i(x, 0, 65534, UINT16_UNKNOWN)
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class Truth:
     """Ground truth of one step in MAVLink's frames, SI floats (before integer scaling)."""
 
