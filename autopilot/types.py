@@ -14,7 +14,9 @@ Inputs = tuple[float, float, float, float]  # (u1 thrust N, u2, u3, u4 moments a
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: built every control step, and a frozen dataclass's __init__ costs a call per
+# field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class VehicleState:
     """Estimated (or true) state, internal frame.
 
@@ -30,7 +32,9 @@ class VehicleState:
     body_rate_radps: Vec3 = ZERO3  # body FLU
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: built every control step, and a frozen dataclass's __init__ costs a call per
+# field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class Reference:
     """Desired trajectory sample, internal frame, with analytic derivatives."""
 

@@ -76,7 +76,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
 
 def quat_to_euler(q: Sequence[float]) -> Vec3:
     """Unit quaternion (w, x, y, z) -> ZYX Euler angles (roll, pitch, yaw), rad."""
-    w, x, y, z = (float(c) for c in q)
+    w, x, y, z = map(float, q)  # map: a generator costs more than the conversion
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not n > 0.0 or not math.isfinite(n):
         raise ValueError(f"quaternion {tuple(q)} is not a rotation")
@@ -90,7 +90,7 @@ def quat_to_euler(q: Sequence[float]) -> Vec3:
 
 def quat_to_rotmat(q: Sequence[float]) -> tuple[Vec3, Vec3, Vec3]:
     """Unit quaternion (w, x, y, z) -> rotation matrix rows (body -> world)."""
-    w, x, y, z = (float(c) for c in q)
+    w, x, y, z = map(float, q)  # map: a generator costs more than the conversion
     return (
         (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),

@@ -62,12 +62,16 @@ def controls_from_inputs(
     Moments go on the wire in body FRD; values are clamped to the ranges above (the plant
     would clamp them anyway). Non-finite values become 0."""
     mx, my, mz = flu_to_frd((u[1], u[2], u[3]))
-    raw = (u[0] / thrust_full_n, mx / moment_full, my / moment_full, mz / moment_full)
-    out = [0.0] * 16
-    out[0] = _clamp(raw[0], 0.0, 1.0)
-    for i in (1, 2, 3):
-        out[i] = _clamp(raw[i], -1.0, 1.0)
-    return out
+    return [
+        _clamp(u[0] / thrust_full_n, 0.0, 1.0),
+        _clamp(mx / moment_full, -1.0, 1.0),
+        _clamp(my / moment_full, -1.0, 1.0),
+        _clamp(mz / moment_full, -1.0, 1.0),
+        *_UNUSED_CONTROLS,
+    ]
+
+
+_UNUSED_CONTROLS = (0.0,) * 12  # controls[4..15]
 
 
 def inputs_from_controls(

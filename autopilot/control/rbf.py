@@ -82,4 +82,5 @@ class RBFNet:
 
     def weight_norm(self) -> float:
         """Frobenius norm of W."""
-        return math.sqrt(sum(a * a + b * b + c * c for a, b, c in self.w))
+        # a list, not a generator (cheaper at 7 rows); the same sum() in the same order
+        return math.sqrt(sum([a * a + b * b + c * c for a, b, c in self.w]))

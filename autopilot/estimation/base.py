@@ -81,7 +81,7 @@ def euler_rate_from_body_rate(euler_rad: Sequence[float], body_rate_flu: Sequenc
     meaningless for the paper's controller anyway).
     """
     phi, theta = float(euler_rad[0]), float(euler_rad[1])
-    p, q, r = (float(c) for c in body_rate_flu)
+    p, q, r = map(float, body_rate_flu)
     sf, cf = math.sin(phi), math.cos(phi)
     ct = math.cos(theta)
     if abs(ct) < 1e-6:

@@ -13,7 +13,9 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: built every control step, and a frozen dataclass's __init__ costs a call per
+# field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class ImuMeasurement:
     """HIL_SENSOR. `fields_updated` carries the HIL_SENSOR_UPDATED_FLAGS bits
     (`quadsil.wire.HIL_SENSOR_*`); a field whose bit is clear is stale and is not fused."""
