@@ -42,8 +42,8 @@ SIGNATURE_LEN = 13
 class MessageCodec:
     """Pack and unpack one message type: wire-order values <-> frame bytes."""
 
-    __slots__ = ("_fields", "_id_hi", "_id_lo", "_pick", "cls", "crc_extra", "light", "msgid",
-                 "name", "payload", "size")  # fmt: skip
+    __slots__ = ("_fields", "_id3", "_id_hi", "_id_lo", "_pick", "cls", "crc_extra", "light",
+                 "msgid", "name", "payload", "size")  # fmt: skip
 
     def __init__(self, cls: type) -> None:
         self.cls = cls
@@ -53,6 +53,7 @@ class MessageCodec:
         self.payload: struct.Struct = cls.unpacker
         self.size = self.payload.size
         self._id_lo, self._id_hi = self.msgid & 0xFFFF, self.msgid >> 16
+        self._id3 = self.msgid.to_bytes(3, "little")  # the header's msgid bytes
         # Where each constructor argument sits in the flat wire-order tuple (pymavlink's
         # `orders`/`lengths`, as its decode() uses them): (start, length), length 0 = scalar.
         starts = [sum(cls.lengths[:k]) for k in range(len(cls.lengths))]
@@ -80,15 +81,15 @@ class MessageCodec:
         mlen = frame[1]
         if n != HEADER_LEN + mlen + 2 or mlen > self.size:
             return None
-        if frame[7] | frame[8] << 8 | frame[9] << 16 != self.msgid:
+        if frame[7:10] != self._id3:
             return None
         end = HEADER_LEN + mlen
         if mcrf4xx(frame[1:end] + self.crc_extra, 0xFFFF) != frame[end] | frame[end + 1] << 8:
             return None
-        body = frame[HEADER_LEN:end]
-        if mlen < self.size:
-            body += bytes(self.size - mlen)  # MAVLink 2 payload truncation: zeros restored
-        return self.payload.unpack(body)
+        if mlen == self.size:  # untruncated: straight from the frame, no copy
+            return self.payload.unpack_from(frame, HEADER_LEN)
+        # MAVLink 2 payload truncation: zeros restored
+        return self.payload.unpack(frame[HEADER_LEN:end] + bytes(self.size - mlen))
 
     def fields_from_wire(self, wire_values: Sequence[Any]) -> list[Any]:
         """Flat wire-order values -> the message class's constructor arguments."""
