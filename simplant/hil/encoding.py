@@ -43,16 +43,23 @@ def _i(x: float, lo: int, hi: int, unknown: int = 0) -> int:
     return round(x)
 
 
+# `_i` with the range written in: one call per field instead of two (a dozen per step).
 def _i32(x: float) -> int:
-    return _i(x, -2147483648, 2147483647)
+    if x != x:
+        return 0
+    return -2147483648 if x <= -2147483648 else 2147483647 if x >= 2147483647 else round(x)
 
 
 def _i16(x: float) -> int:
-    return _i(x, -32768, 32767)
+    if x != x:
+        return 0
+    return -32768 if x <= -32768 else 32767 if x >= 32767 else round(x)
 
 
 def _u16(x: float) -> int:
-    return _i(x, 0, 65534, UINT16_UNKNOWN)
+    if x != x:
+        return UINT16_UNKNOWN
+    return 0 if x <= 0 else 65534 if x >= 65534 else round(x)
 
 
 # Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
