@@ -138,23 +138,20 @@ class FiniteTimeController:
         fa1, fb1 = self._fa1, self._fb1
         lam1, lam2 = tuple(self.aux1.a), tuple(self.aux1.b)
         lam1_dot = self.aux1.rates()
-        e1: list[float] = []
-        e2: list[float] = []
-        alpha1_dot: list[float] = []
-        # per axis; zip rather than indexing: the same arithmetic, a third less Python
-        for x_i, pd_i, vd_i, ad_i, b_i, l1_i, l1d_i, l2_i, c1_i, k1_i, fa1_i in zip(
-            xi, pd, vd, ad, beta, lam1, lam1_dot, lam2, c1, k1, fa1, strict=True
-        ):
-            e1i = x_i - pd_i - l1_i
-            al = -c1_i * l1_i + vd_i - k1_i * e1i
-            e1dot = b_i - vd_i - l1d_i
-            ald = -c1_i * l1d_i + ad_i - k1_i * e1dot
-            if fa1_i:
-                al -= fa1_i * sig(e1i, a)
-                ald -= fa1_i * sig_deriv(e1i, a, eps) * e1dot
-            e1.append(e1i)
-            e2.append(b_i - al - l2_i)
-            alpha1_dot.append(ald)
+        e1 = [0.0, 0.0, 0.0]
+        e2 = [0.0, 0.0, 0.0]
+        alpha1_dot = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e1i = xi[i] - pd[i] - lam1[i]
+            al = -c1[i] * lam1[i] + vd[i] - k1[i] * e1i
+            e1dot = beta[i] - vd[i] - lam1_dot[i]
+            ald = -c1[i] * lam1_dot[i] + ad[i] - k1[i] * e1dot
+            if fa1[i]:
+                al -= fa1[i] * sig(e1i, a)
+                ald -= fa1[i] * sig_deriv(e1i, a, eps) * e1dot
+            e1[i] = e1i
+            e2[i] = beta[i] - al - lam2[i]
+            alpha1_dot[i] = ald
 
         d_t = self.obs1.estimate(beta) if self.use_obs else (0.0, 0.0, 0.0)
         if self.use_nn:
@@ -164,14 +161,13 @@ class FiniteTimeController:
             nn1 = (li[0] * w[0], li[1] * w[1], li[2] * w[2])
         else:
             h1, nn1 = None, (0.0, 0.0, 0.0)
-        ua: list[float] = []
-        for e1i, e2i, nn_i, dt_i, l2_i, ald, k2_i, c2_i, fb1_i in zip(
-            e1, e2, nn1, d_t, lam2, alpha1_dot, k2, c2, fb1, strict=True
-        ):
-            u = -e1i - k2_i * e2i - nn_i - dt_i - c2_i * l2_i + ald
-            if fb1_i:
-                u -= fb1_i * sig(e2i, a)
-            ua.append(u)
+        ua = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e2i = e2[i]
+            u = -e1[i] - k2[i] * e2i - nn1[i] - d_t[i] - c2[i] * lam2[i] + alpha1_dot[i]
+            if fb1[i]:
+                u -= fb1[i] * sig(e2i, a)
+            ua[i] = u
         ua[2] += grav
 
         psi_d = ref.yaw_rad
@@ -196,28 +192,23 @@ class FiniteTimeController:
         fa2, fb2 = self._fa2, self._fb2
         lam3, lam4 = tuple(self.aux2.a), tuple(self.aux2.b)
         lam3_dot = self.aux2.rates()
-        e3: list[float] = []
-        e4: list[float] = []
-        alpha2_dot: list[float] = []
-        axes = zip(
-            eta, etad, etad_dot, etad_ddot, om, lam3, lam3_dot, lam4, p1, m1, fa2, strict=True
-        )
-        for i, (eta_i, ed_i, edd_i, eddd_i, om_i, l3_i, l3d_i, l4_i, p1_i, m1_i, fa2_i) in (
-            enumerate(axes)
-        ):  # fmt: skip
-            de = eta_i - ed_i
+        e3 = [0.0, 0.0, 0.0]
+        e4 = [0.0, 0.0, 0.0]
+        alpha2_dot = [0.0, 0.0, 0.0]
+        for i in range(3):
+            de = eta[i] - etad[i]
             if i == 2:
                 de = wrap_pi(de)  # yaw error on the circle
-            e3i = de - l3_i
-            al = -p1_i * l3_i + edd_i - m1_i * e3i
-            e3dot = om_i - edd_i - l3d_i
-            ald = -p1_i * l3d_i + eddd_i - m1_i * e3dot
-            if fa2_i:
-                al -= fa2_i * sig(e3i, a)
-                ald -= fa2_i * sig_deriv(e3i, a, eps) * e3dot
-            e3.append(e3i)
-            e4.append(om_i - al - l4_i)
-            alpha2_dot.append(ald)
+            e3i = de - lam3[i]
+            al = -p1[i] * lam3[i] + etad_dot[i] - m1[i] * e3i
+            e3dot = om[i] - etad_dot[i] - lam3_dot[i]
+            ald = -p1[i] * lam3_dot[i] + etad_ddot[i] - m1[i] * e3dot
+            if fa2[i]:
+                al -= fa2[i] * sig(e3i, a)
+                ald -= fa2[i] * sig_deriv(e3i, a, eps) * e3dot
+            e3[i] = e3i
+            e4[i] = om[i] - al - lam4[i]
+            alpha2_dot[i] = ald
 
         d_tau = self.obs2.estimate(om) if self.use_obs else (0.0, 0.0, 0.0)
         if self.use_nn:
@@ -234,14 +225,13 @@ class FiniteTimeController:
             (om[2] * om[0] * (J0 - J2)) / J1,
             (om[0] * om[1] * (J1 - J0)) / J2,
         )
-        v: list[float] = []
-        for gy_i, nn_i, dtau_i, l4_i, ald, e3i, e4i, p2_i, m2_i, fb2_i in zip(
-            gyro, nn2, d_tau, lam4, alpha2_dot, e3, e4, p2, m2, fb2, strict=True
-        ):
-            vi = gy_i - nn_i - dtau_i - p2_i * l4_i + ald - e3i - m2_i * e4i
-            if fb2_i:
-                vi -= fb2_i * sig(e4i, a)
-            v.append(vi)
+        v = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e4i = e4[i]
+            vi = gyro[i] - nn2[i] - d_tau[i] - p2[i] * lam4[i] + alpha2_dot[i] - e3[i] - m2[i] * e4i
+            if fb2[i]:
+                vi -= fb2[i] * sig(e4i, a)
+            v[i] = vi
         arm = self._l
         sg2, sg3, sg4 = J0 * v[0] / arm, J1 * v[1] / arm, J2 * v[2]
         mm = lim.moment_max
