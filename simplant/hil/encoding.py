@@ -43,19 +43,28 @@ def _i(x: float, lo: int, hi: int, unknown: int = 0) -> int:
     return round(x)
 
 
+# `_i` with the range written in: one call per field instead of two (a dozen per step).
 def _i32(x: float) -> int:
-    return _i(x, -2147483648, 2147483647)
+    if x != x:
+        return 0
+    return -2147483648 if x <= -2147483648 else 2147483647 if x >= 2147483647 else round(x)
 
 
 def _i16(x: float) -> int:
-    return _i(x, -32768, 32767)
+    if x != x:
+        return 0
+    return -32768 if x <= -32768 else 32767 if x >= 32767 else round(x)
 
 
 def _u16(x: float) -> int:
-    return _i(x, 0, 65534, UINT16_UNKNOWN)
+    if x != x:
+        return UINT16_UNKNOWN
+    return 0 if x <= 0 else 65534 if x >= 65534 else round(x)
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen: this record is built every step, and a frozen dataclass's __init__ costs a call
+# per field (~10x a plain one). Treat it as read-only (dataclasses.replace for a changed copy).
+@dataclass(slots=True)
 class Truth:
     """Ground truth of one step in MAVLink's frames, SI floats (before integer scaling)."""
 
@@ -72,8 +81,8 @@ class Truth:
 
 def truth_from_state(state: Any, home: frames.GeoOrigin, gravity_mps2: float) -> Truth:
     """PlantState (world ENU, body FLU, ZYX Euler) -> the truth fields, MAVLink frames."""
-    phi, theta, psi = state.euler_rad
-    r = frames.rotmat_internal(phi, theta, psi)  # rows: body FLU -> world ENU
+    eta = state.euler_rad
+    r = frames.rotmat_of_euler(eta)  # rows: body FLU -> world ENU (the sensors' too: memo)
     v_enu = state.velocity_mps
     a = state.accel_mps2
     f_enu = (a[0], a[1], a[2] + gravity_mps2)  # specific force = a - g, g = -g e3 in ENU
@@ -82,7 +91,7 @@ def truth_from_state(state: Any, home: frames.GeoOrigin, gravity_mps2: float) ->
     ned = frames.enu_to_ned(state.position_m)
     lat, lon, alt = home.ned_to_geodetic(*ned)
     return Truth(
-        q_ned_frd=frames.quat_ned_frd_from_internal((phi, theta, psi)),
+        q_ned_frd=frames.quat_ned_frd_from_internal(eta),
         rate_frd_radps=frames.flu_to_frd(state.body_rate_radps),
         position_ned_m=ned,
         velocity_ned_mps=frames.enu_to_ned(v_enu),
