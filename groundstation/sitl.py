@@ -29,6 +29,7 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Self
 
 from groundstation.link import GsError
 from quadsil import supervise, wire
@@ -202,13 +203,44 @@ class SitlBusy(GsError):
     """The stack cannot start: a port or the log folder is in use (says which)."""
 
 
-class Sitl:
+class ChildStack:
+    """Children started in order under one run folder's lock, stopped in reverse order
+    (the autopilot before its plant); a context manager that stops them whatever happened.
+    Subclasses say what they bind (`ports`) and how they start (`start`)."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.children: list[Child] = []
+        self._lock = supervise.RunLock(log_dir)
+
+    def start(self) -> Self:
+        raise NotImplementedError
+
+    def dead(self) -> Child | None:
+        """The first child that has exited, if any."""
+        return next((c for c in self.children if not c.alive()), None)
+
+    def stop(self) -> dict[str, int]:
+        """Stop every child, last started first; their exit codes by name."""
+        codes = {}
+        for c in reversed(self.children):
+            codes[c.name] = c.stop()
+        self.children = []
+        self._lock.release()
+        return codes
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class Sitl(ChildStack):
     """Both processes; use as a context manager (stops both on exit, whatever happened)."""
 
     def __init__(self, cfg: SitlConfig) -> None:
+        super().__init__(cfg.log_dir)
         self.cfg = cfg
-        self.children: list[Child] = []
-        self._lock = supervise.RunLock(cfg.log_dir)
 
     def ports(self) -> list[supervise.Port]:
         """The loopback ports the children bind (the GCS port is the ground station's)."""
@@ -248,26 +280,6 @@ class Sitl:
             self.stop()
             raise
         return self
-
-    def dead(self) -> Child | None:
-        for c in self.children:
-            if not c.alive():
-                return c
-        return None
-
-    def stop(self) -> dict[str, int]:
-        codes = {}
-        for c in reversed(self.children):  # autopilot first, then the plant
-            codes[c.name] = c.stop()
-        self.children = []
-        self._lock.release()
-        return codes
-
-    def __enter__(self) -> Sitl:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     def endpoints(self) -> dict[str, str]:
         c = self.cfg

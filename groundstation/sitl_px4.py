@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from groundstation.link import GsError
-from groundstation.sitl import Child, SitlBusy, serve
+from groundstation.sitl import Child, ChildStack, SitlBusy, serve
 from quadsil import supervise, wire
 
 REPO_DIR = Path(__file__).resolve().parent.parent
@@ -172,13 +172,12 @@ class Px4Child(Child):
                                  cwd=cwd)  # fmt: skip
 
 
-class Px4Sitl:
+class Px4Sitl(ChildStack):
     """simplant + PX4; a context manager that stops both (PX4 first) whatever happened."""
 
     def __init__(self, cfg: Px4SitlConfig) -> None:
+        super().__init__(cfg.log_dir)
         self.cfg = cfg
-        self.children: list[Child] = []
-        self._lock = supervise.RunLock(cfg.log_dir)
 
     def ports(self) -> list[supervise.Port]:
         """What the children bind: simplant's TCP server, PX4's GCS and API links."""
@@ -224,9 +223,6 @@ class Px4Sitl:
             time.sleep(0.05)
         raise RuntimeError(f"simplant did not start within {timeout_s:g} s:\n{plant.tail()}")
 
-    def dead(self) -> Child | None:
-        return next((c for c in self.children if not c.alive()), None)
-
     def ready(self) -> bool:
         """PX4 said "Ready for takeoff!" (its commander, on simplant's sensors)."""
         px4 = next((c for c in self.children if c.name == "px4"), None)
@@ -247,20 +243,6 @@ class Px4Sitl:
             time.sleep(0.1)
         tails = "\n".join(f"--- {c.name}:\n{c.tail()}" for c in self.children)
         raise RuntimeError(f"PX4 not ready for takeoff within {timeout_s:g} s\n{tails}")
-
-    def stop(self) -> dict[str, int]:
-        codes = {}
-        for c in reversed(self.children):  # PX4 first, then the plant
-            codes[c.name] = c.stop()
-        self.children = []
-        self._lock.release()
-        return codes
-
-    def __enter__(self) -> Px4Sitl:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     def endpoints(self) -> dict[str, str]:
         c = self.cfg

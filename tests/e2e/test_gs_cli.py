@@ -285,12 +285,17 @@ def test_usage_errors_exit_2(tmp_path) -> None:
 
 
 def test_no_vehicle_answers_within_the_timeout() -> None:
+    # The interpreter's start-up and imports, measured the same way just before (on a busy
+    # machine they alone take seconds): the rest is the 1 s wait, not gs's default 10 s.
+    t0 = time.monotonic()
+    assert gs("arm", "--help").returncode == 0
+    startup = time.monotonic() - t0
     t0 = time.monotonic()
     r = gs("arm", link=f"udpin:127.0.0.1:{free_udp_port()}", gtimeout=1.0)
     dt = time.monotonic() - t0
     assert r.returncode == 1
     assert "no vehicle heartbeat" in r.stderr and "within 1 s" in r.stderr
-    assert dt < 6.0  # 1 s + interpreter start-up
+    assert dt - startup < 1.0 + 4.0, (dt, startup)
 
 
 def test_watch_without_telemetry_fails_clearly() -> None:

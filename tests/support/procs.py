@@ -75,8 +75,10 @@ class Proc:
     def alive(self) -> bool:
         return self.p.poll() is None
 
-    def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT (a terminal's Ctrl-C) to its group, bounded wait, then SIGKILL."""
+    def stop(self, timeout: float = 30.0) -> int:
+        """SIGINT (a terminal's Ctrl-C) to its group, bounded wait, then SIGKILL. 30 s: a
+        `gs sitl` of three vehicles stops six children in turn, which a busy machine (load
+        7 on 2 cores) took over 10 s to do; a test that checks the exit code sees -9 then."""
         supervise.stop(self.p, timeout, signal.SIGINT)
         self._t.join(2)
         return self.p.returncode
