@@ -92,11 +92,22 @@ class TelemetrySubscriber:
                     out.append((str(reply.ok.key_expr), json.loads(reply.ok.payload.to_bytes())))
         return out
 
-    def close(self) -> None:
-        try:
-            self.sub.undeclare()
-        finally:
-            self.session.close()
+    def close(self, timeout_s: float = 3.0) -> None:
+        """Undeclare and close within timeout_s, whatever zenoh does: a subscriber with a
+        Python callback can hang its own teardown (eclipse-zenoh/zenoh-python#434), and a gs
+        that hangs after Ctrl-C is killed by whoever waits for it. As the autopilot's
+        telemetry closes (autopilot/telemetry.py): in a daemon thread, bounded; the main
+        thread's join releases the GIL, so a callback in flight can finish."""
+
+        def teardown() -> None:
+            try:
+                self.sub.undeclare()
+            finally:
+                self.session.close()
+
+        closer = threading.Thread(target=teardown, name="zenoh-close", daemon=True)
+        closer.start()
+        closer.join(timeout_s)
 
 
 class Recorder:

@@ -53,7 +53,8 @@ def test_launcher_starts_both_in_one_folder_and_sigterm_stops_both(tmp_path):
 def test_launcher_without_px4_names_both_places(tmp_path):
     if (REPO.parent / "shared" / "peers" / "px4").exists():
         pytest.skip("../shared/peers holds PX4 here: it cannot be missing (see the unit test)")
-    env = supervise.python_env(QUADSIL_PEERS=str(tmp_path / "nowhere"))
+    # wide: rich wraps at the terminal's width, inside a long path too ("nowher e")
+    env = supervise.python_env(QUADSIL_PEERS=str(tmp_path / "nowhere"), COLUMNS="1000")
     r = subprocess.run(
         [sys.executable, "-m", "groundstation.sitl_px4", "--log-dir", str(tmp_path / "run")],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60,
