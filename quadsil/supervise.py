@@ -46,6 +46,12 @@ def _die_with_parent(parent_pid: int, preexec: Callable[[], None] | None) -> Cal
             prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
             if os.getppid() != parent_pid:  # died between fork and prctl: nobody would tell us
                 os._exit(1)
+        # The stop signals we send must reach the child. A parent started in the background
+        # by a non-interactive shell (`cmd &`, nohup, some CI runners) ignores SIGINT, and an
+        # ignored disposition is inherited across exec: Python then installs no
+        # KeyboardInterrupt, and `stop(..., SIGINT)` / `finish()` would wait for nothing.
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_DFL)
         if preexec is not None:
             preexec()
 
@@ -66,7 +72,8 @@ def spawn(
     """`subprocess.Popen(args)` in a new process group that dies with this process.
 
     env: the whole environment (None: ours); preexec: runs in the child after the death
-    signal is set (CPU pinning, scheduling)."""
+    signal is set and SIGINT/SIGTERM/SIGHUP are back to their defaults (CPU pinning,
+    scheduling)."""
     return subprocess.Popen(
         list(args),
         env=env,

@@ -53,6 +53,24 @@ def test_stop_kills_a_child_that_ignores_the_signal_and_its_group() -> None:
     assert _waitprocess_gone(grandchild)
 
 
+def test_a_child_hears_sigint_even_when_we_ignore_it() -> None:
+    # A test run started in the background (`make test &`: the shell ignores SIGINT for it)
+    # passed the ignored disposition to every child, so gs never saw the Ctrl-C it was sent.
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        p = supervise.spawn(
+            [sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert p.stdout is not None and p.stdout.readline().strip() == "up"
+    t0 = time.monotonic()
+    out = supervise.finish(p, 10.0, signal.SIGINT)
+    assert p.returncode == -signal.SIGINT and "KeyboardInterrupt" in out, (p.returncode, out)
+    assert time.monotonic() - t0 < 5.0
+
+
 def test_child_dies_with_a_parent_killed_by_sigkill() -> None:
     parent_script = (
         "import sys, time; from quadsil import supervise; "
