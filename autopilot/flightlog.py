@@ -31,6 +31,7 @@ import re
 import sys
 import threading
 import time
+from collections.abc import Collection
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -43,12 +44,14 @@ FLUSH_BYTES = 32_768
 FLUSH_S = 0.5  # at most this much wall time of samples stays in memory
 
 
-def log_path(log_dir: Path, when: datetime) -> Path:
-    """PX4's layout: <dir>/<YYYY-MM-DD>/<HH_MM_SS>.ulg (UTC), _1, _2... if taken."""
+def log_path(log_dir: Path, when: datetime, taken: Collection[Path] = ()) -> Path:
+    """PX4's layout: <dir>/<YYYY-MM-DD>/<HH_MM_SS>.ulg (UTC), _1, _2... if taken: on disk,
+    or in `taken` (names already handed out whose writer thread has not created the file
+    yet: two flights in one wall second, as lockstep flies them, got the same name)."""
     folder = log_dir / when.strftime("%Y-%m-%d")
     stem = when.strftime("%H_%M_%S")
     p, k = folder / f"{stem}.ulg", 0
-    while p.exists():
+    while p.exists() or p in taken:
         k += 1
         p = folder / f"{stem}_{k}.ulg"
     return p
@@ -130,7 +133,8 @@ class FlightLog:
 
     def _open(self, ap: Any) -> None:
         snap = ap.snapshot()
-        self.current = log_path(self.log_dir, datetime.now(UTC))
+        taken = [*self.closed, *([self.current] if self.current is not None else [])]
+        self.current = log_path(self.log_dir, datetime.now(UTC), taken)
         self._writer = _Writer(self.current)
         self._writer.start()
         w = self._ulog = ULogWriter(snap.time_usec)

@@ -195,7 +195,10 @@ def _fly(peer: Peer) -> None:
     ok(gs(url, "land", "--wait"))
     o = observe(url, lambda o: armed(o) is False, 30, "disarmed")
     alt = o.last.get("GLOBAL_POSITION_INT")
-    assert alt is None or abs(alt.relative_alt / 1000.0) < 0.5
+    # on the ground again, by the vehicle's own estimate: PX4 SIH's EKF2 altitude wanders
+    # over a flight (-1.13 m after one landing, in a run where it had landed and disarmed)
+    ground_tol_m = 1.5 if peer.name == "PX4" else 0.5
+    assert alt is None or abs(alt.relative_alt / 1000.0) < ground_tol_m, alt
     if peer.name == "PX4":  # PX4 logged the flight (ULog); the download is the unit tests'
         listed = ok(gs(url, "log", "list"))
         assert re.search(r"│ 0 +│ [1-9]\d+ ", listed), listed

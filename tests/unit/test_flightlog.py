@@ -167,3 +167,16 @@ def test_log_dir_and_rate_are_checked_at_start(tmp_path) -> None:
     assert "not a folder" in _log_dir_problem(tmp_path / "f", 100.0)
     for bad in (0.0, float("nan"), 5000.0):
         assert "--log-rate" in _log_dir_problem(tmp_path, bad)
+
+
+def test_two_flights_in_one_second_get_two_files(tmp_path) -> None:
+    # the writer thread creates a file later than the name is chosen: a name handed out but
+    # not yet on disk is taken too (lockstep flies two flights within one wall second)
+    from datetime import UTC, datetime
+
+    from autopilot.flightlog import log_path
+
+    when = datetime(2026, 12, 21, 18, 16, 19, tzinfo=UTC)
+    first = log_path(tmp_path, when)
+    second = log_path(tmp_path, when, taken=[first])
+    assert first.name == "18_16_19.ulg" and second.name == "18_16_19_1.ulg"
