@@ -30,6 +30,7 @@ from simplant.model_params import (  # noqa: F401  (re-exported: simplant.model.
     ModelParams,
     State,
     Vec3,
+    disturbance_samples,
     make_params,
 )
 from simplant.rigid_body import derivative_rigid_body
@@ -105,12 +106,7 @@ def rk4_step(
     `dist(t)` gives (D_t, D_tau) at time t; it is sampled at t, t + h/2 (once, shared by
     k2 and k3) and t + h. None: no disturbance.
     """
-    if dist is None:
-        d0t = d0r = dmt = dmr = d1t = d1r = ZERO3
-    else:
-        d0t, d0r = dist(t_s)
-        dmt, dmr = dist(t_s + 0.5 * h_s)
-        d1t, d1r = dist(t_s + h_s)
+    d0t, d0r, dmt, dmr, d1t, d1r = disturbance_samples(dist, t_s, h_s)
     # Written out per component: list comprehensions over zip() cost ~3 us more per step.
     hh = 0.5 * h_s
     s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = s

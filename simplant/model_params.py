@@ -62,3 +62,16 @@ def make_params(vehicle, uncertainty=None) -> ModelParams:
         keta_z=ke[2] / jz,
         rigid_body=vehicle.kinematics == "rigid_body",
     )
+
+
+def disturbance_samples(
+    dist: DisturbanceFn | None, t_s: float, h_s: float
+) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3, Vec3]:
+    """(D_t, D_tau) at t, t + h/2 and t + h for one RK4 step (k2 and k3 share the midpoint),
+    flattened: (d0t, d0r, dmt, dmr, d1t, d1r). None: no disturbance, all zero."""
+    if dist is None:
+        return ZERO3, ZERO3, ZERO3, ZERO3, ZERO3, ZERO3
+    d0t, d0r = dist(t_s)
+    dmt, dmr = dist(t_s + 0.5 * h_s)
+    d1t, d1r = dist(t_s + h_s)
+    return d0t, d0r, dmt, dmr, d1t, d1r

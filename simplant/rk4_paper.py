@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from simplant.model_params import ZERO3, DisturbanceFn, Inputs, ModelParams, State
+from simplant.model_params import DisturbanceFn, Inputs, ModelParams, State, disturbance_samples
 
 _sin, _cos = math.sin, math.cos
 
@@ -31,12 +31,7 @@ def make_rk4_paper(p: ModelParams) -> Rk4Fn:
     jzy, jxz, jyx = jz - jy, jx - jz, jy - jx
 
     def rk4(s: State, u: Inputs, t_s: float, h_s: float, dist: DisturbanceFn | None) -> State:
-        if dist is None:
-            d0t = d0r = dmt = dmr = d1t = d1r = ZERO3
-        else:
-            d0t, d0r = dist(t_s)
-            dmt, dmr = dist(t_s + 0.5 * h_s)
-            d1t, d1r = dist(t_s + h_s)
+        d0t, d0r, dmt, dmr, d1t, d1r = disturbance_samples(dist, t_s, h_s)
         hh = 0.5 * h_s
         acc = u[0] / mass
         lu1 = arm * u[1]
