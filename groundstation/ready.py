@@ -49,10 +49,11 @@ def dead_error(sitl: Sitl) -> GsError | None:
 
 
 def wait_ready(sitl: Sitl, timeout_s: float, link: VehicleLink | None = None) -> None:
-    """A heartbeat on the GCS port, then a healthy estimator; a dead child fails at once."""
+    """A heartbeat on the GCS link (the API link when that is a serial line), then a healthy
+    estimator; a dead child fails at once."""
     cfg = sitl.cfg
     own = link is None
-    lk = link or VehicleLink(cfg.gcs_listen_url, cfg.sysid, timeout_s, fallback=False)
+    lk = link or VehicleLink(cfg.ready_url, cfg.sysid, timeout_s, fallback=False)
     try:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:

@@ -49,6 +49,9 @@ class SitlConfig:
     sysid: int = 1
     plant_port: int = wire.PLANT_PORT
     gcs_port: int = wire.GCS_PORT  # where the autopilot sends (gs listens: udpin)
+    # the autopilot's GCS link when not UDP to gcs_port: tcpin:HOST:PORT (it serves, gs
+    # connects with tcp:), serial:/dev/ttyX:BAUD (a radio; gs on the line's other end)
+    gcs_link: str | None = None
     api_port: int | None = wire.API_PORT  # None: no API link
     # the autopilot's own GCS port, answering any client (PX4 SITL: 18570 + instance);
     # None = 18570 + sysid - 1
@@ -76,7 +79,28 @@ class SitlConfig:
 
     @property
     def gcs_listen_url(self) -> str:
-        return f"udpin:127.0.0.1:{self.gcs_port}"
+        """What gs passes as --link to reach the autopilot's GCS link (serial: its device;
+        gs opens the line's other end)."""
+        g = self.gcs_link
+        if g is None:
+            return f"udpin:127.0.0.1:{self.gcs_port}"
+        if g.startswith("tcpin:"):
+            return "tcp:" + g[len("tcpin:") :]
+        if g.startswith("tcp:"):  # the autopilot connects: gs serves
+            return "tcpin:" + g[len("tcp:") :]
+        return g
+
+    @property
+    def ready_url(self) -> str:
+        """Where the launcher hears the autopilot's heartbeat: the GCS link when the launcher
+        can be its peer (UDP, the TCP server), else the API link (a serial line's other end
+        is the operator's)."""
+        if self.gcs_link is None or self.gcs_link.startswith("tcpin:"):
+            return self.gcs_listen_url
+        if self.api_port is None:
+            raise GsError(f"--gcs {self.gcs_link}: the launcher needs the API link to see the "
+                          "autopilot ready (give --api-port)")  # fmt: skip
+        return f"udpin:127.0.0.1:{self.api_port}"
 
     @property
     def vehicle_gcs_port(self) -> int:
@@ -127,13 +151,13 @@ class SitlConfig:
         a = [
             "-m", "autopilot",
             "--plant", f"udpout:127.0.0.1:{self.plant_port}",
-            "--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
+            "--gcs", self.gcs_link or f"udpout:127.0.0.1:{self.gcs_port}",
             "--api", api,
             "--sysid", str(self.sysid),
             "--zenoh-listen", self.zenoh_endpoint,
         ]  # fmt: skip
         flags = autopilot_flags(self.python)
-        if "--gcs-bind" in flags:
+        if "--gcs-bind" in flags and self.gcs_link is None:  # a stream link binds nothing more
             a += ["--gcs-bind", f"127.0.0.1:{self.vehicle_gcs_port}"]
         if "--api-bind" in flags and self.api_bind_port is not None:
             a += ["--api-bind", f"127.0.0.1:{self.api_bind_port}"]
@@ -247,9 +271,14 @@ class Sitl(ChildStack):
         c = self.cfg
         out = [
             supervise.Port("udp", c.plant_port, "simplant HIL"),
-            supervise.Port("udp", c.vehicle_gcs_port, "autopilot GCS"),
             supervise.Port("tcp", c.zenoh_port, "autopilot zenoh"),
         ]
+        if c.gcs_link is None:
+            out.insert(1, supervise.Port("udp", c.vehicle_gcs_port, "autopilot GCS"))
+        elif c.gcs_link.startswith("tcpin:"):
+            port = c.gcs_link.rpartition(":")[2]
+            if port.isdigit():  # else the autopilot names the bad URL itself
+                out.insert(1, supervise.Port("tcp", int(port), "autopilot GCS (TCP server)"))
         if c.api_port is not None:
             api = c.api_bind_port or wire.API_BIND_PORT
             out.append(supervise.Port("udp", api, "autopilot API"))
@@ -283,9 +312,13 @@ class Sitl(ChildStack):
 
     def endpoints(self) -> dict[str, str]:
         c = self.cfg
-        out = {
-            "gcs (gs --link)": c.gcs_listen_url,
-            "vehicle gcs port (2nd gs)": f"udpout:127.0.0.1:{c.vehicle_gcs_port}",
+        gcs = c.gcs_listen_url
+        if c.gcs_link is not None and c.gcs_link.startswith("serial:"):
+            gcs = f"the other end of {c.gcs_link} (gs --link serial:<that device>:<baud>)"
+        out = {"gcs (gs --link)": gcs}
+        if c.gcs_link is None:
+            out["vehicle gcs port (2nd gs)"] = f"udpout:127.0.0.1:{c.vehicle_gcs_port}"
+        out |= {
             "zenoh (gs --zenoh-connect)": c.zenoh_endpoint,
             "plant (HIL)": f"udp 127.0.0.1:{c.plant_port}",
         }

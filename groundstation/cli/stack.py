@@ -28,6 +28,14 @@ def sitl(
     gcs_port: Annotated[
         int, typer.Option(help="UDP port the autopilot sends GCS traffic to")
     ] = wire.GCS_PORT,
+    gcs: Annotated[
+        str | None,
+        typer.Option(
+            help="the autopilot's GCS link instead of UDP to --gcs-port: tcpin:HOST:PORT (gs "
+            "--link tcp:HOST:PORT), tcp:HOST:PORT (gs --link tcpin:...) or "
+            "serial:/dev/ttyX:BAUD (a radio: streams fit the baud rate; gs on the other end)"
+        ),
+    ] = None,
     api_port: Annotated[int, typer.Option(help="MAVSDK API port, 0 = none")] = wire.API_PORT,
     vehicle_gcs_port: Annotated[
         int,
@@ -77,6 +85,11 @@ def sitl(
     o = get_opts(ctx)
     if autopilot not in ("quadsil", "px4"):
         raise fail(UsageError(f"--autopilot {autopilot!r}: quadsil or px4"))
+    if gcs is not None and (autopilot == "px4" or vehicles > 1):
+        raise fail(UsageError("--gcs: one quadsil vehicle only (PX4's links are its own)"))
+    if gcs is not None and not gcs.startswith(("tcpin:", "tcp:", "serial:")):
+        raise fail(UsageError(f"--gcs {gcs!r}: tcpin:HOST:PORT, tcp:HOST:PORT, "
+                              "or serial:/dev/ttyX:BAUD"))  # fmt: skip
     if autopilot == "px4":
         from groundstation.sitl_px4 import sitl_command
 
@@ -97,6 +110,7 @@ def sitl(
         sysid=o.sysid,
         plant_port=plant_port,
         gcs_port=gcs_port,
+        gcs_link=gcs,
         api_port=api_port or None,
         gcs_bind_port=vehicle_gcs_port or None,
         zenoh_port=zenoh_port,
@@ -158,7 +172,10 @@ def demo(
 
 @app.command()
 def bench(
-    rate: Annotated[float, typer.Option(help="HIL and control rate, Hz")] = 500.0,
+    rate: Annotated[
+        float | None,
+        typer.Option(help="HIL and control rate, Hz [default: 500; --autopilot px4/both: 250]"),
+    ] = None,
     duration: Annotated[
         float | None, typer.Option(help="seconds over all phases [default: 60; --soak 600]")
     ] = None,
@@ -202,6 +219,17 @@ def bench(
             max=wire.SPIN_MAX_US,
         ),
     ] = None,
+    autopilot: Annotated[
+        str,
+        typer.Option(
+            help="--lockstep: quadsil (the phases above), or px4 / both: the lockstep speed of "
+            "PX4 SITL (and quadsil's) on the same plant, disarmed hover, one run "
+            "(results/bench/speed_px4.json)"
+        ),
+    ] = "quadsil",
+    instance: Annotated[
+        int, typer.Option(help="--autopilot px4/both: PX4's instance", min=0, max=9)
+    ] = 7,
 ) -> None:
     """Latency/jitter benchmark of simplant + autopilot (docs/timing.md), or a --soak.
 
@@ -209,11 +237,26 @@ def bench(
     JSON, a text table and a histogram PNG (same stem). --lockstep reports the speed factor.
     --soak: one pair for --duration, flying circle and figure-8 back to back; writes
     soak.json/.txt/.png (RSS and period-error p99 against time, a verdict).
+    --lockstep --autopilot both: simulated seconds per wall second of quadsil's autopilot and
+    of PX4 SITL on the same plant, side by side (docs/timing.md).
     """
     from groundstation import bench as b
 
+    if autopilot != "quadsil":
+        from groundstation.bench.px4_speed import AUTOPILOTS, SpeedConfig, run_speed_request
+
+        with exit_codes():
+            if autopilot not in AUTOPILOTS:
+                raise UsageError(f"--autopilot {autopilot!r}: quadsil, px4 or both")
+            if not lockstep or soak:
+                raise UsageError(f"--autopilot {autopilot}: a lockstep speed run, give --lockstep")
+            cfg = SpeedConfig(autopilot=autopilot, rate_hz=rate or 250.0,
+                              duration_s=duration or 20.0, instance=instance)  # fmt: skip
+            path = json_path or Path("results") / "bench" / "speed_px4.json"
+            run_speed_request(cfg, path, lambda s: print(s, flush=True))
+        return
     req = b.BenchRequest(
-        rate_hz=rate,
+        rate_hz=rate or 500.0,
         duration_s=duration,
         lockstep=lockstep,
         plant_cpu=plant_cpu,

@@ -286,3 +286,35 @@ def test_the_autopilot_as_a_tcp_client_of_a_listening_gs() -> None:
         assert "disarmed" in gs.output, gs.output
     stats = _link_stats(ap)
     assert stats["connections"] == 1 and stats["received"] > 0, stats
+
+
+def test_gs_sitl_passes_a_serial_gcs_link_through_to_the_autopilot(tmp_path) -> None:
+    """`gs sitl --gcs serial:DEV:57600`: the launcher hands the link to the autopilot, sees it
+    ready on the API link (the line's other end is the operator's), and prints where gs goes;
+    `gs --link serial:<other end>:57600 status` then reads the vehicle over the radio line."""
+    pair = PtyPair(baud=BAUD)
+    api = free_udp_port()
+    sitl = Proc(
+        ["groundstation", "--timeout", "60", "sitl", "--gcs", f"serial:{pair.a_name}:{BAUD}",
+         "--plant-port", str(free_udp_port()), "--api-port", str(api), "--zenoh-port",
+         str(free_tcp_port()), "--speed-factor", "max", "--log-dir", str(tmp_path / "run")],
+        "gs sitl", env={"COLUMNS": "300"},
+    )  # fmt: skip
+    try:
+        with running(sitl):
+            wait_for(lambda: "Ctrl-C stops" in sitl.output or not sitl.alive(), 90, "ready")
+            assert "SIL stack ready" in sitl.output, sitl.output
+            assert f"the other end of serial:{pair.a_name}:{BAUD}" in sitl.output, sitl.output
+            gs = Proc(
+                ["groundstation", "--link", f"serial:{pair.b_name}:{BAUD}", "--timeout", "20",
+                 "status"],
+                "gs",
+            )  # fmt: skip
+            wait_for(lambda: not gs.alive(), 60, "gs status over the serial line")
+            assert gs.p.returncode == 0, gs.output
+            assert "disarmed" in gs.output, gs.output
+        log = (tmp_path / "run" / "autopilot.log").read_text()
+        assert f"gcs link serial:{pair.a_name}:{BAUD}: stream budget" in log, log[-2000:]
+    finally:
+        pair.close()
+    assert pair.a_to_b > 1000  # the autopilot's streams went over the line

@@ -86,3 +86,38 @@ def test_simplant_waits_for_a_px4_that_never_connects_and_stops_cleanly():
             supervise.stop(p, 5.0)
     assert p.returncode == 0, rest
     assert "after 0 steps" in rest and '"disconnects": 0' in rest
+
+
+def test_gs_bench_lockstep_both_autopilots_side_by_side(tmp_path):
+    """`gs bench --lockstep --autopilot both`: quadsil's autopilot and PX4 on the same plant in
+    one run, each the asked simulated seconds; figures printed (docs/timing.md), bounds
+    generous (a busy machine runs either below 1x; 0.05x would be a stall)."""
+    import json
+
+    peers = require_px4()
+    out = tmp_path / "speed.json"
+    env = supervise.python_env(QUADSIL_PEERS=str(peers), COLUMNS="200")
+    r = subprocess.run(
+        [sys.executable, "-m", "groundstation", "bench", "--lockstep", "--autopilot", "both",
+         "--duration", "4", "--instance", str(INSTANCES["px4_sitl_launcher"]), "--json",
+         str(out)],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=150,
+    )  # fmt: skip
+    print(r.stdout)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows = json.loads(out.read_text())["rows"]
+    assert list(rows) == ["quadsil", "px4"]
+    for name, row in rows.items():
+        assert row["steps"] == 1000, (name, row)  # 4 s at 250 Hz, every step answered
+        assert row["sim_s_per_wall_s"] > 0.05, (name, row)
+    assert rows["px4"]["freerun_steps"] > 0 and rows["quadsil"]["freerun_steps"] == 0
+    assert "quadsil" in r.stdout and "px4" in r.stdout and "sim s / wall s" in r.stdout
+
+
+def test_gs_bench_px4_needs_lockstep():
+    r = subprocess.run(
+        [sys.executable, "-m", "groundstation", "bench", "--autopilot", "px4"],
+        cwd=REPO, env=supervise.python_env(COLUMNS="200"), capture_output=True, text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert r.returncode != 0 and "give --lockstep" in r.stdout + r.stderr, r.stdout + r.stderr
