@@ -6,6 +6,7 @@ runs); gs talks to PX4's API link. Between steps a plain pymavlink client reads 
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -15,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from groundstation.sitl_px4 import Px4Sitl, Px4SitlConfig
-from tests.e2e.test_px4_simplant import Truth
+from tests.e2e.test_px4_simplant import Truth, wrap
 from tests.peers import INSTANCES, require_px4
-from tests.px4_client import Px4Client
+from tests.px4_client import Px4Client, mavlink
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.timeout(300)]
 
@@ -81,3 +82,61 @@ def test_gs_arm_takeoff_goto_land_fly_px4_on_simplant(tmp_path):
               f"{tuple(round(v, 2) for v in tr)}, target {want}")  # fmt: skip
         assert math.dist(est, tr) < TOL_M and math.dist(tr, want) < TOL_M
     assert truth.at(t_land)["z_m"] == 0.0
+
+
+def test_px4_flies_simplant_in_real_time(tmp_path):
+    """simplant --realtime serving PX4 (its clock follows the plant's, which follows the wall):
+    arm, take off, hold, land, disarm; EKF2 against simplant's truth over the flight. Waits
+    are wall-clock but generous (a real-time flight cannot run faster than 1x: ~25 s of it);
+    on a machine too busy to keep 250 Hz (the plant's late/zero-input steps, printed) PX4
+    flies on stale motor commands, which this test is meant to catch."""
+    peers = require_px4()
+    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=tmp_path, peers=peers, lockstep=False, seed=4)
+    pos: list = []
+    att: list = []
+    with Px4Sitl(cfg) as sitl:
+        sitl.wait_ready(60.0)
+        c = Px4Client(cfg.api_url)
+
+        def keep(msg):
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                pos.append((msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z)))
+            elif msg.get_type() == "ATTITUDE":
+                att.append((msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw)))
+
+        c.on_message = keep
+        try:
+            c.wait(lambda: c.sysid and pos, 20, "PX4's heartbeat and position on its API link")
+            c.wait(lambda: c.acks.get(mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == 0, 30,
+                   "arming in TAKEOFF", every=lambda: (c.set_mode("TAKEOFF"), c.arm()),
+                   every_s=2.0)  # fmt: skip
+            c.wait(lambda: c.mode_is("TAKEOFF"), 20, "PX4 in TAKEOFF")
+            c.wait(lambda: c.mode_is("LOITER"), 40, "take-off done (PX4 switches to Hold)")
+            t_up = pos[-1][0]
+            c.wait(lambda: pos[-1][0] > t_up + 3.0, 20, "3 s hold after take-off")
+            held = pos[-1]
+            c.set_mode("LAND")
+            c.wait(lambda: not c.armed, 60, "landing and auto-disarm")
+            landed = pos[-1]
+        finally:
+            c.close()
+    stats = json.loads((tmp_path / "simplant.log").read_text().rsplit("simplant: stats ", 1)[1]
+                       .splitlines()[0])  # fmt: skip
+    truth = Truth(tmp_path / "plant.csv")
+    pos_err = [math.dist(e, Truth.ned(r)) for t, e in pos if (r := truth.at(t)) is not None]
+    att_err = [max(abs(wrap(a - b)) for a, b in zip(e, Truth.euler_ned(r), strict=True))
+               for t, e in att if (r := truth.at(t)) is not None]  # fmt: skip
+    rms = lambda v: math.sqrt(sum(x * x for x in v) / len(v))  # noqa: E731
+    held_truth, landed_truth = Truth.ned(truth.at(held[0])), Truth.ned(truth.at(landed[0]))
+    print(f"real time: {stats['steps']} steps, {stats['late_steps']} late, "
+          f"{stats.get('zero_input_steps', 0)} zero-input, {stats['stale_controls']} stale; "
+          f"held PX4 {tuple(round(v, 2) for v in held[1])} truth "
+          f"{tuple(round(v, 2) for v in held_truth)}; landed PX4 "
+          f"{tuple(round(v, 2) for v in landed[1])} truth "
+          f"{tuple(round(v, 2) for v in landed_truth)}; EKF2 vs truth position RMS "
+          f"{rms(pos_err):.3f} m max {max(pos_err):.3f} m ({len(pos_err)}), attitude RMS "
+          f"{math.degrees(rms(att_err)):.2f} deg max {math.degrees(max(att_err)):.2f} deg")
+    assert len(pos_err) > 100 and len(att_err) > 100
+    assert math.dist(held[1], held_truth) < TOL_M and math.dist(held_truth, (0, 0, -2.5)) < TOL_M
+    assert math.dist(landed_truth[:2], (0, 0)) < TOL_M and truth.at(landed[0])["z_m"] == 0.0
+    assert rms(pos_err) < 0.35 and math.degrees(max(att_err)) < 5.0
