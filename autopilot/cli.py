@@ -64,6 +64,14 @@ def _parser() -> argparse.ArgumentParser:
         help="MAVLink 2 signing on the plant link too (simplant --signing-key): 32-byte key "
         "file, mode 600; unsigned plant frames are then dropped",
     )
+    p.add_argument(
+        "--mixer",
+        type=Path,
+        metavar="VEHICLE_TOML",
+        help="drive a quad x's four motors (HIL_ACTUATOR_CONTROLS controls[0..3] in [0, 1], as "
+        "PX4) instead of the wrench, through quadsil/mixer.py with that vehicle file's motors "
+        "(simplant/vehicles/quad_x.toml; simplant --vehicle quad_x); default: the wrench",
+    )
     p.add_argument("--realtime", action="store_true", help="own monotonic clock, not lockstep")
     p.add_argument("--rate", type=float, help="control rate, Hz (overrides the params file)")
     p.add_argument(
@@ -336,6 +344,11 @@ def build(args: argparse.Namespace):
         o = OriginParams("configured", origin.lat_deg, origin.lon_deg, origin.alt_m)
         return make_estimator("truth", replace(est_params, origin=o))
 
+    mixer = None
+    if args.mixer is not None:
+        from quadsil.mixer import Mixer, load_mixer_params
+
+        mixer = Mixer(load_mixer_params(args.mixer))  # ConfigError: file, key, problem
     hover = controller.hover_thrust_n
     flight = FlightLogic(params.flight, hover_thrust_n=hover, make_trajectory=make_trajectory)
     plant = (
@@ -388,6 +401,7 @@ def build(args: argparse.Namespace):
         controller_name=ctrl_name,
         truth_factory=truth_factory,
         sysid=args.sysid,
+        mixer=mixer,
     )
     _wire_servers(ap, params, controller.params)
     from autopilot import onboard

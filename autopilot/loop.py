@@ -137,6 +137,9 @@ class Autopilot:
     # Called with the Autopilot after every control tick, after the send (the flight log).
     after_tick: list[Callable[[Any], None]] = field(default_factory=list)
     flight_log: Any = None  # autopilot.flightlog.FlightLog, with --log-dir (closed at exit)
+    # --mixer: quadsil.mixer.Mixer; controls[0..3] are then motor commands, not the wrench
+    mixer: Any = None
+    _motor_commands: tuple[float, ...] | None = None  # --mixer: the last ones (controls[0..3])
     # the parts (built in __post_init__)
     router: GcsRouter = field(init=False)
     commands: CommandService = field(init=False)
@@ -471,19 +474,36 @@ class Autopilot:
                 self._ctrl_t_s = None
                 u = (self.flight.hover_thrust_n, 0.0, 0.0, 0.0)
                 self.flight.failsafe_land("controller output not finite")
+            if self.mixer is not None:
+                u = self._mix(u)
             self._motors_on = True
             self._u_applied = u
             self._last_out = co
         self._reference = out.reference if out.motors_on else None
         return state, out
 
+    def _mix(self, u: Inputs) -> Inputs:
+        """--mixer: the four motor commands for u (sent next) and the wrench they make, which
+        the controller takes as the applied inputs (its anti-windup and observers), as PX4's
+        rate controller takes the control allocator's saturation."""
+        thrusts = self.mixer.thrusts(u)
+        self._motor_commands = self.mixer.commands_for(thrusts)
+        achieved = self.mixer.wrench(thrusts)
+        applied = getattr(self.controller, "applied", None)
+        if applied is not None:
+            applied(achieved)
+        return achieved
+
     def _send_controls(self, usec: int) -> None:
-        controls, mode, flags = plant_codec.actuator_fields(
-            self._u_applied,
-            self.flight.armed and self._motors_on,
-            self.lockstep,
-            *plant_codec.full_scale_of(self.controller),
-        )
+        on = self.flight.armed and self._motors_on
+        if self.mixer is not None:  # four motor commands (docs/wire-contract.md, quad_x)
+            controls, mode, flags = plant_codec.motor_fields(
+                self._motor_commands if on else None, on, self.lockstep
+            )
+        else:
+            controls, mode, flags = plant_codec.actuator_fields(
+                self._u_applied, on, self.lockstep, *plant_codec.full_scale_of(self.controller)
+            )
         # wire order: time_usec, flags, controls[16], mode
         self.plant.send_fast(hilcodec.HIL_ACTUATOR_CONTROLS, usec, flags, *controls, mode)
 

@@ -7,6 +7,9 @@ laws and PX4 side by side, on the same plant (simplant), sensors, link and vehic
   paper's scenario (air start at xi_0, `scenarios/paper.toml`; `--scenario calm`: the same
   without disturbances, `scenarios/paper_calm.toml`), on the autopilot's
   sensor-based estimator by default (`--estimator truth`: on ground truth, as `make paper`).
+- `ft_motors`, `pid_motors`, `smc_motors`: the same laws driving the four quad-x motors PX4
+  drives (`autopilot --mixer simplant/vehicles/quad_x.toml` on `simplant --vehicle quad_x`:
+  quadsil/mixer.py, PX4's allocation priority), the like-for-like rows beside PX4.
 - `px4`: simplant + PX4 SITL (EKF2, its cascaded controllers, default gains on the vehicle's
   px4/quad_x.params), offboard position + velocity + acceleration setpoints of the same
   reference (experiments/compare_px4.py: ground start, take-off to xi_0, then the paper's run).
@@ -33,6 +36,10 @@ from experiments.closed_loop import RunResult
 from experiments.sil import SilRun, run_scenario_sil, tracking_metrics
 
 QUADSIL = ("ft", "pid", "smc")
+# the same laws driving the quad-x motors through quadsil's mixer (autopilot --mixer), on
+# simplant --vehicle quad_x: PX4's actuators, for a like-for-like row
+ON_MOTORS = tuple(f"{n}_motors" for n in QUADSIL)
+QUAD_X_TOML = Path(__file__).resolve().parents[1] / "simplant" / "vehicles" / "quad_x.toml"
 SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 # --scenario: (quadsil's scenario, PX4's: the same with a ground start, see compare_px4)
 VARIANTS = {
@@ -95,15 +102,23 @@ def run_result(name: str, log: dict[str, np.ndarray], traj: Any, meta: dict) -> 
 
 def quadsil_run(name: str, scenario: str, estimator: str, rate_hz: float
                 ) -> tuple[dict, RunResult]:  # fmt: skip
-    """One of quadsil's laws through simplant + autopilot on `scenario` (the paper's)."""
-    run, m = run_scenario_sil(scenario, controller=name, estimator=estimator, rate_hz=rate_hz)
-    m.update(autopilot="quadsil", gains=f"gains.toml [{name}]" if name != "ft" else
+    """One of quadsil's laws through simplant + autopilot on `scenario` (the paper's);
+    `<law>_motors`: the same law on the quad-x motors (autopilot --mixer, PX4's actuators)."""
+    law, motors = name.removesuffix("_motors"), name.endswith("_motors")
+    more = {"vehicle": "quad_x", "extra_autopilot": ["--mixer", str(QUAD_X_TOML)]} if motors else {}
+    run, m = run_scenario_sil(scenario, controller=law, estimator=estimator, rate_hz=rate_hz,
+                              **more)  # fmt: skip
+    m.update(autopilot="quadsil", gains=f"gains.toml [{law}]" if law != "ft" else
              "the paper's (gains.toml [ft])", estimator={"ekf": "quadsil EKF (sensors)",
-             "truth": "ground truth"}[estimator], actuators="wrench (u1..u4)", rate_hz=rate_hz,
-             wall_s=run.wall_s)  # fmt: skip
+             "truth": "ground truth"}[estimator], rate_hz=rate_hz, wall_s=run.wall_s,
+             actuators="quad_x motors (quadsil mixer, quad_x.toml)" if motors else
+             "wrench (u1..u4)")  # fmt: skip
+    if motors:
+        m["rejected_motor_commands"] = run.plant_stats().get("rejected_motor_commands")
     meta = {"scenario": scenario, "thrust_max_n": 9.0, "moment_max": 8.0}
     r = run_result(name, run.log, make_trajectory("paper"), meta)
-    m["quad_x_feasible_fraction"] = quad_x_feasible_fraction(r.u_applied[r.t_s >= 5.0])
+    late = r.u_applied[r.t_s >= 5.0]
+    m["quad_x_feasible_fraction"] = 1.0 if motors else quad_x_feasible_fraction(late)
     return m, r
 
 
@@ -181,7 +196,7 @@ def run_compare(out: Path, names: list[str], instance: int, estimator: str, rate
     runs: dict[str, RunResult] = {}
     for name in names:
         print(f"compare: {name} ...", flush=True)
-        if name in QUADSIL:
+        if name in QUADSIL or name in ON_MOTORS:
             metrics[name], runs[name] = quadsil_run(name, sc_quadsil, estimator, rate_hz)
         else:
             try:
@@ -215,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("results/compare"))
-    ap.add_argument("--only", default="ft,pid,smc,px4", help="comma-separated runs")
+    ap.add_argument("--only", default="ft,pid,smc,ft_motors,pid_motors,smc_motors,px4",
+                    help="comma-separated runs (<law>_motors: on the quad-x motors)")
     ap.add_argument("--scenario", choices=tuple(VARIANTS), default="paper",
                     help="paper: the paper's scenario; calm: the same without disturbances")
     ap.add_argument("--px4-tuned", action="store_true", help="also PX4 on tuned gains")
@@ -227,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     names = [n.strip() for n in a.only.split(",") if n.strip()]
     if a.px4_tuned and "px4_tuned" not in names:
         names.append("px4_tuned")
-    bad = [n for n in names if n not in (*QUADSIL, "px4", "px4_tuned")]
+    bad = [n for n in names if n not in (*QUADSIL, *ON_MOTORS, "px4", "px4_tuned")]
     if bad:
         print(f"experiments.compare: unknown run(s) {bad}", file=sys.stderr)
         return 2

@@ -20,7 +20,8 @@ rotor's thrust along -z_FRD at (px_i, py_i):
     u2 = tau_x / l,  u3 = -tau_y / l,  u4 = -tau_z          (body FLU, as L = diag(l, l, 1))
 
 The plant then saturates (u1 <= 9 N, |u2..u4| <= 8 N m as always); with T_max = 2.25 N the
-motors bind first. Pure functions here; `QuadXMotors` only keeps the lag's state.
+motors bind first. The geometry and the wrench are quadsil/mixer.py's (shared with the
+autopilot's mixer); the lag is here, and `QuadXMotors` only keeps its state.
 """
 
 from __future__ import annotations
@@ -29,55 +30,36 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-Inputs = tuple[float, float, float, float]
-Motors = tuple[float, float, float, float]
-
-# PX4 quad-x order (CA_ROTOR0..3): unit position signs (x forward, y right) and spin (+1 CCW).
-QUAD_X_LAYOUT: tuple[tuple[float, float, float], ...] = (
-    (+1.0, +1.0, +1.0),
-    (-1.0, -1.0, +1.0),
-    (+1.0, -1.0, -1.0),
-    (-1.0, +1.0, -1.0),
+from quadsil.mixer import (  # the geometry both sides share (the autopilot's --mixer too)
+    QUAD_X_LAYOUT,
+    Inputs,
+    Motors,
+    Rotor,
+    quad_x_rotors,
+    relative_thrust,
+    wrench_from_thrusts,
 )
+
+__all__ = [
+    "QUAD_X_LAYOUT",
+    "Inputs",
+    "MotorParams",
+    "Motors",
+    "QuadXMotors",
+    "Rotor",
+    "lag_mean",
+    "quad_x_rotors",
+    "relative_thrust",
+    "valid_command",
+    "wrench_from_thrusts",
+]
+
 COMMAND_TOLERANCE = 1e-6  # commands within this of [0, 1] are clamped, further out rejected
-
-
-@dataclass(frozen=True, slots=True)
-class Rotor:
-    """One rotor: position (body FRD, m) and yaw moment per newton of thrust (m, + = CCW)."""
-
-    px_m: float
-    py_m: float
-    km_m: float
-
-
-def quad_x_rotors(arm_length_m: float, yaw_moment_m: float) -> tuple[Rotor, ...]:
-    """The four rotors of a quad x with arms of `arm_length_m` at 45 deg, in PX4's order."""
-    c = arm_length_m / math.sqrt(2.0)
-    return tuple(Rotor(sx * c, sy * c, spin * yaw_moment_m) for sx, sy, spin in QUAD_X_LAYOUT)
-
-
-def relative_thrust(u: float, curve_factor: float) -> float:
-    """Command u in [0, 1] -> thrust / max thrust (PX4's THR_MDL_FAC model)."""
-    return curve_factor * u * u + (1.0 - curve_factor) * u
 
 
 def valid_command(u: float) -> bool:
     """A motor command simplant accepts: finite and within [0, 1] (tolerance 1e-6)."""
     return math.isfinite(u) and -COMMAND_TOLERANCE <= u <= 1.0 + COMMAND_TOLERANCE
-
-
-def wrench_from_thrusts(
-    thrusts_n: Sequence[float], rotors: Sequence[Rotor], arm_length_m: float
-) -> Inputs:
-    """Per-rotor thrusts (N) -> (u1 N, u2, u3, u4) in the paper's body-FLU convention."""
-    u1 = tx = ty = tz = 0.0
-    for t, r in zip(thrusts_n, rotors, strict=True):
-        u1 += t
-        tx -= r.py_m * t
-        ty += r.px_m * t
-        tz += r.km_m * t
-    return (u1, tx / arm_length_m, -ty / arm_length_m, -tz)
 
 
 def lag_mean(target: float, start: float, dt_s: float, tau_s: float) -> tuple[float, float]:

@@ -46,6 +46,7 @@ class CascadeController:
         self.params = params or ControlParams()
         self.att_ref = AttitudeReference(command_filter.omega_n_radps, command_filter.zeta)
         self._tilt = math.radians(self.params.limits.tilt_max_deg)
+        self._u_cmd: Inputs = (0.0, 0.0, 0.0, 0.0)  # the last update's commanded inputs
 
     @property
     def hover_thrust_n(self) -> float:
@@ -67,6 +68,11 @@ class CascadeController:
 
     def saturated(self, u_cmd: Inputs, u_app: Inputs) -> None:
         """Called once per period with the commanded and the saturated inputs."""
+
+    def applied(self, u_app: Inputs) -> None:
+        """The inputs an output stage really applied (a motor mixer cut the last update's
+        further than the limits): the saturation seen again, with these."""
+        self.saturated(self._u_cmd, u_app)
 
     # --- the shared skeleton ---------------------------------------------------------------
     def reset(self) -> None:
@@ -95,7 +101,7 @@ class CascadeController:
             state.euler_rad, om, etad, etad_dot, etad_ddot, dt_s
         )
         m2, m3, m4 = moments_from_angular_accel(alpha, om, veh.inertia_kgm2, veh.arm_m)
-        u_cmd = (u1, m2, m3, m4)
+        u_cmd = self._u_cmd = (u1, m2, m3, m4)
         u_app = saturate_inputs(u_cmd, lim.thrust_min_n, lim.thrust_max_n, lim.moment_max)
         self.saturated(u_cmd, u_app)
         self.att_ref.advance(phi_raw, theta_raw, dt_s)

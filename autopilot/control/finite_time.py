@@ -31,7 +31,7 @@ from autopilot.control.common import (
 from autopilot.control.observer import AuxiliarySystem, DisturbanceObserver
 from autopilot.control.params import ControlParams
 from autopilot.control.rbf import RBFNet
-from autopilot.types import ControlOutput, Reference, VehicleState
+from autopilot.types import ControlOutput, Inputs, Reference, VehicleState
 from quadsil.frames import wrap_pi
 
 
@@ -121,6 +121,14 @@ class FiniteTimeController:
             self.net2.update(h2, e4, self._L2inv, dt_s)
         self.filt_phi.advance(phi_raw, dt_s)
         self.filt_theta.advance(theta_raw, dt_s)
+
+    def applied(self, u_app: Inputs) -> None:
+        """The inputs an output stage really applied (a motor mixer cut the last update's
+        further than the limits): the auxiliary systems and observers advance with these."""
+        p = self._pending
+        if p is not None:
+            u1s, s2, s3, s4 = u_app
+            self._pending = (*p[:2], u1s, *p[3:6], s2, s3, s4, *p[9:])
 
     def update(self, t_s: float, state: VehicleState, ref: Reference, dt_s: float) -> ControlOutput:
         if self._pending is not None:

@@ -91,6 +91,18 @@ def actuator_fields(
     return controls, mode, flags
 
 
+def motor_fields(commands, armed: bool, lockstep: bool) -> tuple[list[float], int, int]:
+    """(controls[16], mode, flags) of HIL_ACTUATOR_CONTROLS carrying four motor commands in
+    [0, 1] (`--mixer`: controls[0..3] = motors 1..4 in PX4's quad-x order, as PX4 sends them);
+    all zero when disarmed or `commands` is None."""
+    controls = [0.0] * 16
+    if armed and commands is not None:
+        controls[:4] = [float(c) for c in commands]
+    mode = wire.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    flags = wire.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
+    return controls, mode, flags
+
+
 def full_scale_announcement(thrust_full_n: float, moment_full: float) -> list[tuple[bytes, float]]:
     """(name, value) of the NAMED_VALUE_FLOATs that tell the plant our full scale
     (quadsil.wire.FULL_THRUST_NAME / FULL_MOMENT_NAME); a foreign plant ignores them."""

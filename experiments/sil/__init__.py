@@ -219,8 +219,10 @@ def run_scenario_sil(
     duration_s: float | None = None,
     limits: tuple[float, float] | None = None,
     timeout_s: float = 300.0,
+    extra_autopilot: list[str] | None = None,
 ) -> tuple[SilRun, dict[str, Any]]:
-    """A scenario file through the processes, with its vehicle and reference: (run, metrics)."""
+    """A scenario file through the processes, with its vehicle and reference: (run, metrics).
+    `extra_autopilot`: more autopilot options (`--mixer VEHICLE_TOML`)."""
     from simplant.config import load_scenario
 
     dur = duration_s if duration_s is not None else load_scenario(scenario).duration_s
@@ -237,5 +239,6 @@ def run_scenario_sil(
             controller=controller,
             vehicle=vehicle,
             timeout_s=timeout_s,
+            extra_autopilot=extra_autopilot,
         )
     return run, tracking_metrics(run, traj, veh.thrust_max_n)
