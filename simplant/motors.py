@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from quadsil.mixer import (  # the geometry both sides share (the autopilot's --mixer too)
     QUAD_X_LAYOUT,
     Inputs,
+    MixerParams,
     Motors,
     Rotor,
     quad_x_rotors,
@@ -74,13 +75,10 @@ def lag_mean(target: float, start: float, dt_s: float, tau_s: float) -> tuple[fl
 
 
 @dataclass(frozen=True, slots=True)
-class MotorParams:
-    """What `QuadXMotors` needs (from the vehicle file's [actuators] table)."""
+class MotorParams(MixerParams):
+    """What `QuadXMotors` needs (the vehicle file's [actuators] table): the mixer's motors
+    and their lag."""
 
-    arm_length_m: float = 0.2
-    motor_thrust_max_n: float = 2.25
-    yaw_moment_m: float = 0.05
-    thrust_curve_factor: float = 0.0
     time_constant_s: float = 0.0
 
 
