@@ -14,7 +14,9 @@ import numpy as np
 from experiments.closed_loop import RunResult
 
 COLORS = {"ft": "tab:blue", "ft_tuned": "tab:purple", "pid": "tab:orange", "smc": "tab:green",
-          "px4": "tab:red", "px4_tuned": "tab:brown"}
+          "px4": "tab:red", "px4_tuned": "tab:brown",
+          # the same laws on the quad-x motors (make compare): the law's colour family
+          "ft_motors": "tab:cyan", "pid_motors": "tab:olive", "smc_motors": "tab:pink"}
 LABELS = {
     "ft": "finite-time (paper gains)",
     "ft_tuned": "finite-time (tuned)",
@@ -22,6 +24,9 @@ LABELS = {
     "smc": "SMC (gains.toml [smc])",
     "px4": "PX4 (default gains)",
     "px4_tuned": "PX4 (tuned gains)",
+    "ft_motors": "finite-time on the quad-x motors",
+    "pid_motors": "PID on the quad-x motors",
+    "smc_motors": "SMC on the quad-x motors",
 }
 
 
