@@ -3,3 +3,6 @@
 import os
 
 os.environ.setdefault("MAVLINK20", "1")
+# Every link here opens with dialect="common"; without this, importing mavutil first loads
+# its default "all" dialect too (~0.25 s of CPU per process start, for nothing).
+os.environ.setdefault("MAVLINK_DIALECT", "common")

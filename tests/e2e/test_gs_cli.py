@@ -158,7 +158,10 @@ def test_offboard_setpoints_from_stdin(stack) -> None:
         [sys.executable, "-m", "groundstation", "--sysid", str(SYSID), "--link", stack.link,
          "offboard", "-",
          "--hold", "1.5"],
-        input="1 0 3\n1 -1 3.5  # north east up\n",
+        # The hold is wall time (a stream from the outside world, at any speed factor): the
+        # last setpoint is held 5 s, so the vehicle gets there (1.1 m, ~3 s) even when a busy
+        # machine runs the lockstep stack at only 1x.
+        input="1 0 3\n1 -1 3.5 0 5  # north east up yaw hold\n",
         capture_output=True, text=True, timeout=60, cwd=ROOT, env=env,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
