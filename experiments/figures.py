@@ -47,13 +47,34 @@ def _save(fig, out: Path, name: str) -> Path:
     return p
 
 
+DIVERGED_M = 1.0  # as experiments.metrics: off the reference by more than this after 5 s
+
+
+def _diverged(r: RunResult) -> bool:
+    late = r.position_error_m[r.t_s >= 5.0]
+    return bool(late.size) and not bool(np.all(np.isfinite(late)) and late.max() <= DIVERGED_M)
+
+
 def tracking(runs: Mapping[str, RunResult], out: Path) -> Path:
+    """x, y, z against the reference. The axes span the reference and the runs that stayed
+    near it: a run that fell away (hundreds of metres) would otherwise squash every other
+    trace to a line; it is drawn, clipped, and its legend entry says so."""
     fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     first = next(iter(runs.values()))
     for i, ax in enumerate(axs):
         ax.plot(first.t_s, first.ref_position_m[:, i], "k--", lw=1.2, label="reference")
+        span = [first.ref_position_m[:, i]]
         for name, r in runs.items():
-            ax.plot(r.t_s, r.position_m[:, i], color=_c(name), lw=1.0, label=_l(name))
+            gone = _diverged(r)
+            label = _l(name) + (" (diverged, clipped)" if gone else "")
+            ax.plot(r.t_s, r.position_m[:, i], color=_c(name), lw=1.0, label=label,
+                    ls=":" if gone else "-")  # fmt: skip
+            if not gone:
+                span.append(r.position_m[:, i])
+        lo = min(float(np.nanmin(v)) for v in span)
+        hi = max(float(np.nanmax(v)) for v in span)
+        pad = max(0.5, 0.15 * (hi - lo))
+        ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(f"{'xyz'[i]} [m] (ENU)")
         ax.grid(alpha=0.3)
     axs[0].legend(loc="upper right", fontsize=8)
