@@ -85,9 +85,15 @@ def disarm(link: VehicleLink, force: bool = False):
     return res
 
 
-def _wait_armed(link: VehicleLink, armed: bool, timeout_s: float = 3.0) -> None:
+def _heartbeat_wait_s(link: VehicleLink) -> float:
+    """How long the next heartbeat may take after an accepted command: the user's --timeout,
+    at least 3 s (PX4 beats at 1 Hz of its own clock, which a loaded SITL slows down)."""
+    return max(3.0, float(getattr(link, "timeout_s", 3.0) or 3.0))
+
+
+def _wait_armed(link: VehicleLink, armed: bool) -> None:
     """The ACK says accepted; the next heartbeat shows the effect."""
-    hb = link.wait_for(lambda m: is_armed(m) == armed, "HEARTBEAT", timeout_s)
+    hb = link.wait_for(lambda m: is_armed(m) == armed, "HEARTBEAT", _heartbeat_wait_s(link))
     if hb is None:
         raise GsError(
             f"vehicle accepted but heartbeat does not show {'armed' if armed else 'disarmed'}"
@@ -150,7 +156,7 @@ def set_mode(link: VehicleLink, name: str):
     Waits until a heartbeat shows the mode."""
     mode, params = dialects.of(link).lookup_mode(name)
     res = link.require(link.command_long(MAV_CMD_DO_SET_MODE, params), f"mode {mode}")
-    hb = link.wait_for(lambda m: mode_name(m) == mode, "HEARTBEAT", 3.0)
+    hb = link.wait_for(lambda m: mode_name(m) == mode, "HEARTBEAT", _heartbeat_wait_s(link))
     if hb is None:
         raise GsError(f"vehicle accepted mode {mode} but its heartbeat does not show it")
     return res

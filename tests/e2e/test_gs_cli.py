@@ -90,6 +90,16 @@ class Stack:
         raise AssertionError(f"timed out waiting for {what}; status {self.get('status')}, "
                              f"position {self.truth_enu()}")  # fmt: skip
 
+    def sim_speed(self, wall_s: float = 2.0) -> float:
+        """Simulated seconds per wall second now, from the telemetry's timestamps."""
+        def t() -> float:
+            return float(self.get("state").get("t_s") or math.nan)
+
+        self.wait(lambda: math.isfinite(t()), 10, "state telemetry")
+        t0, w0 = t(), time.monotonic()
+        time.sleep(wall_s)
+        return max(0.05, (t() - t0) / (time.monotonic() - w0))
+
     def close(self) -> None:
         self.z.close()
         self.sitl.stop()
@@ -153,21 +163,25 @@ def test_goto_north_east_up(stack) -> None:
 
 
 def test_offboard_setpoints_from_stdin(stack) -> None:
+    # The hold is wall time (a stream from the outside world, at any speed factor), and the
+    # vehicle needs ~3 simulated s for the last 1.1 m. The stack's speed is measured here, so
+    # the last setpoint is held for 6 simulated s whatever the machine's load (a fixed 1.5 s
+    # or 5 s failed at load 10, where lockstep ran below 1x).
+    speed = stack.sim_speed()
+    last_hold_s = max(3.0, 6.0 / speed)
     env = dict(os.environ, MAVLINK20="1")
     r = subprocess.run(
         [sys.executable, "-m", "groundstation", "--sysid", str(SYSID), "--link", stack.link,
          "offboard", "-",
          "--hold", "1.5"],
-        # The hold is wall time (a stream from the outside world, at any speed factor): the
-        # last setpoint is held 5 s, so the vehicle gets there (1.1 m, ~3 s) even when a busy
-        # machine runs the lockstep stack at only 1x.
-        input="1 0 3\n1 -1 3.5 0 5  # north east up yaw hold\n",
-        capture_output=True, text=True, timeout=60, cwd=ROOT, env=env,
+        input=f"1 0 3\n1 -1 3.5 0 {last_hold_s:.1f}  # north east up yaw hold\n",
+        capture_output=True, text=True, timeout=60 + 2 * last_hold_s, cwd=ROOT, env=env,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "setpoint 2/2" in r.stdout
     target = (-1.0, 1.0, 3.5)  # N 1, E -1, U 3.5 in ENU
-    stack.wait(lambda: math.dist(stack.truth_enu(), target) < 0.3, 20, f"ENU {target}")
+    stack.wait(lambda: math.dist(stack.truth_enu(), target) < 0.3, 20,
+               f"ENU {target} (stack at {speed:.2f}x, held {last_hold_s:.1f} s)")  # fmt: skip
     assert stack.get("status").get("mode") in ("hold", "AUTO.LOITER")  # gs put it back
 
 

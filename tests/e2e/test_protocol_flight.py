@@ -66,8 +66,9 @@ def _landed_states(st: Station, c: int) -> list[int]:
 
 def test_flight_fields_offboard_and_stale_stream(tmp_path) -> None:
     sections = {
-        # COM_OF_LOSS_T at PX4's 1 s (wall): a loaded machine can stall our 10 Hz stream.
-        "failsafe": {"offboard_loss_timeout_s": 1.0, "offboard_loss_land_s": 3.0},
+        # COM_OF_LOSS_T 2 s of wall time (PX4: 1 s): at load 10 the test's own 10 Hz stream
+        # can stall for a second (the offboard flight below failed so in session 5).
+        "failsafe": {"offboard_loss_timeout_s": 2.0, "offboard_loss_land_s": 3.0},
         # AUTO.TAKEOFF lasts ~0.6 s of wall time in lockstep: 20 Hz heartbeats to see it.
         "streams": {"heartbeat_hz": 20.0},
         **LOW_TAKEOFF_ALT,
@@ -142,6 +143,7 @@ def _check_position_target(st: Station, home, alt: float) -> None:
 
 def _offboard_two_points_then_stale(st: Station, home) -> None:
     here = st.latest("LOCAL_POSITION_NED")
+    c0 = st.cursor()
     sp = Setpoints(st, hz=10.0)
     try:
         sp.target = (here.x, here.y, here.z)
@@ -156,7 +158,13 @@ def _offboard_two_points_then_stale(st: Station, home) -> None:
                 close = math.dist((m.x, m.y, m.z), target) < 0.15
                 return close and math.hypot(m.vx, m.vy, m.vz) < 0.1
 
-            st.wait("LOCAL_POSITION_NED", at, 40)
+            try:
+                st.wait("LOCAL_POSITION_NED", at, 40)
+            except TimeoutError as e:  # say why: an offboard loss (a stalled stream) or not
+                hb = st.latest("HEARTBEAT")
+                texts = [m.text for m in st.since(c0, "STATUSTEXT")][-5:]
+                raise AssertionError(f"{e}; mode {hb.custom_mode:#x}, position "
+                                     f"{st.latest('LOCAL_POSITION_NED')}, texts {texts}") from e
             # The reference streamed back is the setpoint, reached.
             st.wait(
                 "POSITION_TARGET_LOCAL_NED",
@@ -167,7 +175,7 @@ def _offboard_two_points_then_stale(st: Station, home) -> None:
     finally:
         sp.stop()
     t_lost = time.monotonic()
-    # COM_OF_LOSS_T = 1 s: hold position (AUTO.LOITER) with a warning...
+    # COM_OF_LOSS_T = 2 s: hold position (AUTO.LOITER) with a warning...
     st.wait_text("offboard", c, 6)
     hb = st.wait("HEARTBEAT", lambda m: m.custom_mode == MODE["AUTO.LOITER"], 3, c)
     assert hb.base_mode & ARMED_FLAG
@@ -175,7 +183,7 @@ def _offboard_two_points_then_stale(st: Station, home) -> None:
     assert math.dist((held.x, held.y, held.z), sp.target) < 0.3
     # ... then land after QS_OBL_LAND_T = 3 s more (wall clock, both).
     st.wait("HEARTBEAT", lambda m: m.custom_mode == MODE["AUTO.LAND"], 10, c)
-    assert time.monotonic() - t_lost > 3.0
+    assert time.monotonic() - t_lost > 2.0 + 3.0 - 0.5  # the last setpoint went out before t_lost
     st.wait_text("landing", c, 5)
     st.wait("HEARTBEAT", lambda m: not m.base_mode & ARMED_FLAG, 60, c)
     st.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == ON_GROUND, 3, c)

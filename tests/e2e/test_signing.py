@@ -105,9 +105,13 @@ def test_gs_signs_with_the_same_key_and_is_refused_without(tmp_path) -> None:
         "4",
     ]
     with running(plant, ap):
-        time.sleep(1.0)
-        ok = subprocess.run([*gs, "--signing-key", str(key_path), "arm", "--force"], cwd=ROOT,
-                            env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
+        # arm --wait: retried until the pre-arm checks pass (a forced arm 0.3 s after start
+        # is accepted, then the estimator failsafe disarms it on the ground, as it should).
+        # --timeout 10 (the last given wins): at load 10 the next 1 Hz heartbeat of this
+        # real-time stack came more than 4 s after the ACK.
+        ok = subprocess.run([*gs, "--timeout", "10", "--signing-key", str(key_path), "arm",
+                             "--wait", "30"], cwd=ROOT, env=env, capture_output=True, text=True,
+                            timeout=60)  # fmt: skip
         assert ok.returncode == 0, ok.stdout + ok.stderr
         no = subprocess.run([*gs, "disarm"], cwd=ROOT, env=env, capture_output=True, text=True,
                             timeout=60)  # fmt: skip
