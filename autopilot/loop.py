@@ -22,6 +22,7 @@ responsibility is its own module.
 
 from __future__ import annotations
 
+import functools
 import math
 import select
 import time
@@ -300,7 +301,9 @@ class Autopilot:
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         if self.gcs:
-            ident, snap = self.identity(), self.snapshot()
+            # built at the first stream due in this pass, once for every link (most passes
+            # send nothing: in lockstep they run every HOUSEKEEPING_S of wall time)
+            ident, snap = self.identity(), functools.cache(self.snapshot)
             for g in self.gcs:
                 g.streams(now_wall, ident, snap)
         self.router.tick(now_wall)

@@ -10,7 +10,7 @@ and with that same origin, so estimate and truth compare in one frame.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot import telemetry_schema as schema
@@ -54,6 +54,7 @@ class Publisher:
     telemetry: TelemetrySink
     timing: Timing | None
     lockstep: bool
+    _status_key: tuple | None = field(default=None, init=False)  # last status built
 
     def tick(
         self,
@@ -82,6 +83,13 @@ class Publisher:
         if self.timing is not None and tm.should_publish("timing", t):
             tm.publish("timing", t, self.timing.payload())
         failsafe = failsafe or (None if health.valid else f"estimator: {health.reason}")
+        # status goes out when due or when it changed (an on_change topic): the same inputs
+        # as last tick's and not due is a publish() that would return False, so skip
+        # building its payload (every tick otherwise).
+        key = (armed, out.mode, failsafe, health.valid, None if home_m is None else tuple(home_m))
+        if key == self._status_key and not tm.should_publish("status", t):
+            return
+        self._status_key = key
         payload = schema.status_payload(
             armed, out.mode, failsafe, health.valid, self.lockstep, home_m
         )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -150,13 +151,24 @@ class GcsEndpoint:
             ident.system_status(),
         )
 
-    def streams(self, now_wall: float, ident: Identity, snap: streams.Snapshot) -> None:
+    def streams(
+        self,
+        now_wall: float,
+        ident: Identity,
+        snap: streams.Snapshot | Callable[[], streams.Snapshot],
+    ) -> None:
+        """The streams due at `now_wall`. `snap` may be a function returning the snapshot:
+        it is then called only when a stream is due (most passes send nothing, and building
+        a snapshot costs more than the whole pass); call it once per pass for every link
+        (functools.cache) so streams of one pass share one time_boot_ms."""
         if self.data_rate is not None and now_wall >= self._next_plan_s:
             self.replan(now_wall)
         if self.heartbeat_rate.due(now_wall):
             self.heartbeat(ident)
         for name, rate in self.rates.items():
             if rate.due(now_wall):
+                if callable(snap):
+                    snap = snap()
                 self._build(name, streams.STREAMS[name][1], snap)
         if self._flush is not None:
             self._flush()  # a stream link's queues drain at the line's pace

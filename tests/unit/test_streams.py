@@ -87,3 +87,28 @@ def test_set_message_interval_changes_and_restores_the_rate() -> None:
         assert not ep.set_interval(99999, 100_000)
     finally:
         link.close()
+
+
+def test_a_snapshot_function_is_called_only_when_a_stream_is_due() -> None:
+    import functools
+
+    from autopilot.mavlink.gcs import Identity
+
+    link = UdpServerLink("udpin:127.0.0.1:0", 1, 1, "t")
+    try:
+        ep = GcsEndpoint(link)
+        calls = []
+
+        def snap() -> streams.Snapshot:
+            calls.append(1)
+            return _snap()
+
+        ident = Identity(True, "AUTO.LOITER")
+        ep.streams(1.0, ident, functools.cache(snap))  # the first pass: every stream is due
+        assert calls == [1]  # once for all the streams of the pass
+        ep.streams(1.0005, ident, functools.cache(snap))  # 0.5 ms later: none is due
+        assert calls == [1]
+        ep.streams(3.0, ident, functools.cache(snap))
+        assert calls == [1, 1]
+    finally:
+        link.close()
