@@ -467,7 +467,7 @@ class Autopilot:
             if self.timing is not None:
                 self.timing.add("controller_us", (time.perf_counter() - t0) * 1e6)
             u = co.u_applied
-            if not all(math.isfinite(v) for v in u):
+            if not all(map(math.isfinite, u)):  # map: no generator frame per tick
                 # Never send a NaN to the actuators: hover thrust level, no moments, and land.
                 self.counters.nonfinite_outputs += 1
                 self.controller.reset()

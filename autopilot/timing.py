@@ -28,6 +28,7 @@ import math
 from bisect import bisect_left
 from collections.abc import Iterable, Sequence
 from itertools import accumulate
+from math import frexp
 
 LINEAR_US = 128  # 1 us bins in [0, 128) us
 SUB_BINS = 64  # log bins per octave above that
@@ -141,7 +142,15 @@ class TimingStat:
 
     def add(self, value_us: float) -> None:
         """Record one sample (microseconds). O(1)."""
-        i = bin_index(value_us)
+        # bin_index written in (four samples per control period)
+        if not value_us >= LINEAR_US:  # also catches NaN
+            i = int(value_us) if value_us > 0.0 else 0
+        else:
+            m, e = frexp(value_us)
+            if e >= MAX_EXP:
+                i = N_BINS - 1
+            else:
+                i = LINEAR_US + (e - _LIN_EXP) * SUB_BINS + int((m - 0.5) * (2 * SUB_BINS))
         gi = i // GROUP
         self.counts[i] += 1
         self.groups[gi] += 1

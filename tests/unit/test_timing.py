@@ -195,3 +195,19 @@ def test_add_is_constant_time_and_cheap():
     small, large = min(cost_us(10) for _ in range(3)), min(cost_us(100000) for _ in range(3))
     assert small < 10.0 and large < 10.0  # ~0.7 us measured; 10 us = broken, not noise
     assert large < 3.0 * small + 1.0
+
+
+def test_add_bins_every_value_as_bin_index_does():
+    """TimingStat.add has bin_index written in: the same bin for every kind of value."""
+    import random
+
+    from autopilot.timing import N_BINS, TimingStat, bin_index
+
+    rnd = random.Random(3)
+    values = [0.0, -0.0, -5.0, float("nan"), 0.5, 127.999, 128.0, 128.0001, 1e300,
+              2.0**26, 2.0**27, *(rnd.uniform(0, 3e8) for _ in range(2000)),
+              *(rnd.expovariate(0.01) for _ in range(2000))]  # fmt: skip
+    for v in values:
+        st = TimingStat(window=4)
+        st.add(v)
+        assert st.counts.index(1) == bin_index(v) < N_BINS, v
