@@ -23,8 +23,6 @@ import math
 
 from autopilot.control.common import (
     CommandFilter,
-    sig,
-    sig_deriv,
     thrust_attitude_from_accel,
     thrust_axis,
 )
@@ -127,6 +125,9 @@ class FiniteTimeController:
             self.finish()
         g = self.params.ft
         a, eps = self._a, g.sig_eps
+        # sig() and sig_deriv() written in below (18 calls a tick); the same operations on the
+        # same values, so the same bits (common.py has the documented functions)
+        eps2, half_am1 = eps * eps, 0.5 * (a - 1.0)
         m, grav = self._m, self._g
         lim = self._lim
         xi, beta = state.position_m, state.velocity_mps
@@ -147,8 +148,8 @@ class FiniteTimeController:
             e1dot = beta[i] - vd[i] - lam1_dot[i]
             ald = -c1[i] * lam1_dot[i] + ad[i] - k1[i] * e1dot
             if fa1[i]:
-                al -= fa1[i] * sig(e1i, a)
-                ald -= fa1[i] * sig_deriv(e1i, a, eps) * e1dot
+                al -= fa1[i] * (e1i**a if e1i >= 0.0 else -((-e1i) ** a))
+                ald -= fa1[i] * (a * (e1i * e1i + eps2) ** half_am1) * e1dot
             e1[i] = e1i
             e2[i] = beta[i] - al - lam2[i]
             alpha1_dot[i] = ald
@@ -166,7 +167,7 @@ class FiniteTimeController:
             e2i = e2[i]
             u = -e1[i] - k2[i] * e2i - nn1[i] - d_t[i] - c2[i] * lam2[i] + alpha1_dot[i]
             if fb1[i]:
-                u -= fb1[i] * sig(e2i, a)
+                u -= fb1[i] * (e2i**a if e2i >= 0.0 else -((-e2i) ** a))
             ua[i] = u
         ua[2] += grav
 
@@ -204,8 +205,8 @@ class FiniteTimeController:
             e3dot = om[i] - etad_dot[i] - lam3_dot[i]
             ald = -p1[i] * lam3_dot[i] + etad_ddot[i] - m1[i] * e3dot
             if fa2[i]:
-                al -= fa2[i] * sig(e3i, a)
-                ald -= fa2[i] * sig_deriv(e3i, a, eps) * e3dot
+                al -= fa2[i] * (e3i**a if e3i >= 0.0 else -((-e3i) ** a))
+                ald -= fa2[i] * (a * (e3i * e3i + eps2) ** half_am1) * e3dot
             e3[i] = e3i
             e4[i] = om[i] - al - lam4[i]
             alpha2_dot[i] = ald
@@ -230,7 +231,7 @@ class FiniteTimeController:
             e4i = e4[i]
             vi = gyro[i] - nn2[i] - d_tau[i] - p2[i] * lam4[i] + alpha2_dot[i] - e3[i] - m2[i] * e4i
             if fb2[i]:
-                vi -= fb2[i] * sig(e4i, a)
+                vi -= fb2[i] * (e4i**a if e4i >= 0.0 else -((-e4i) ** a))
             v[i] = vi
         arm = self._l
         sg2, sg3, sg4 = J0 * v[0] / arm, J1 * v[1] / arm, J2 * v[2]

@@ -230,3 +230,33 @@ def test_shipped_gains_are_the_paper_table():
         0.9,
     )
     assert load_params() == ControlParams()  # the TOML and the dataclass defaults agree
+
+
+# sha256 of the FT controller's outputs on 400 random states and references (the paper's
+# gains: every sig term on, errors of both signs), computed on the code before the sig powers
+# were written into the update loops (commit 7d194b3): the loops must keep every bit.
+FT_OUTPUT_DIGEST = "34e853d26d021bf4596405ee2a8db13ed80980c6c6f705ba4caa4829250c335b"
+
+
+def test_ft_outputs_are_bit_identical_to_the_reference_digest():
+    import hashlib
+    import random
+    import struct
+
+    c = make_controller("ft")
+    rnd = random.Random(19)
+    h = hashlib.sha256()
+
+    def v(s: float) -> tuple[float, float, float]:
+        return (rnd.uniform(-s, s), rnd.uniform(-s, s), rnd.uniform(-s, s))
+
+    for k in range(400):
+        st = VehicleState(position_m=v(2.0), velocity_mps=v(1.5), euler_rad=v(0.4),
+                          euler_rate_radps=v(1.0), body_rate_radps=v(1.0))  # fmt: skip
+        ref = Reference(position_m=v(2.0), velocity_mps=v(1.0), accel_mps2=v(1.0),
+                        yaw_rad=rnd.uniform(-3.0, 3.0))  # fmt: skip
+        out = c.update(k * 0.002, st, ref, 0.002)
+        h.update(struct.pack("<8d", *out.u_commanded, *out.u_applied))
+        if k % 7:  # sometimes the next update() advances the states itself
+            c.finish()
+    assert h.hexdigest() == FT_OUTPUT_DIGEST
