@@ -22,6 +22,7 @@ responsibility is its own module.
 
 from __future__ import annotations
 
+import functools
 import math
 import select
 import time
@@ -303,7 +304,9 @@ class Autopilot:
         if not self.lockstep:
             self._t_s = now_wall - self._boot_wall
         if self.gcs:
-            ident, snap = self.identity(), self.snapshot()
+            # built at the first stream due in this pass, once for every link (most passes
+            # send nothing: in lockstep they run every HOUSEKEEPING_S of wall time)
+            ident, snap = self.identity(), functools.cache(self.snapshot)
             for g in self.gcs:
                 g.streams(now_wall, ident, snap)
         self.router.tick(now_wall)
@@ -467,7 +470,7 @@ class Autopilot:
             if self.timing is not None:
                 self.timing.add("controller_us", (time.perf_counter() - t0) * 1e6)
             u = co.u_applied
-            if not all(math.isfinite(v) for v in u):
+            if not all(map(math.isfinite, u)):  # map: no generator frame per tick
                 # Never send a NaN to the actuators: hover thrust level, no moments, and land.
                 self.counters.nonfinite_outputs += 1
                 self.controller.reset()
