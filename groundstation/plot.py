@@ -63,6 +63,10 @@ class Flight:
     u_cmd: Series | None = None
     u_app: Series | None = None
     att_d: Series | None = None  # roll_d, pitch_d, deg, from the controller internals
+    # estimate - truth, at the state rows that carry both: N E U m, N E U m/s, roll pitch deg
+    est_err: Series | None = None
+    vel_err: Series | None = None
+    att_err: Series | None = None
     d_t: Series | None = None  # observer D_t_hat, N E U, m/s^2
     d_tau: Series | None = None  # observer D_tau_hat, rad/s^2 (Euler-rate axes phi theta psi)
     aux: dict[str, Series] = field(default_factory=dict)  # anti-windup states lambda1..4
@@ -113,6 +117,7 @@ def load_flight(jsonl: Path, home_ned=None) -> Flight:
         return list(userframe.neu_from_enu(p, home_ned))
 
     est, tru, att, att_t, rp, ry, uc, ua, ad, dt, dtau = ([] for _ in range(11))
+    e_pos, e_vel, e_att = [], [], []
     aux: dict[str, list] = {}
     nn: dict[str, list] = {}
     sources: list[tuple[float, str]] = []
@@ -130,8 +135,13 @@ def load_flight(jsonl: Path, home_ned=None) -> Flight:
             est.append((t, neu(e.get("position_m"))))
             att.append((t, attitude_deg(e.get("euler_rad"))))
             if d.get("truth"):
-                tru.append((t, neu(d["truth"].get("position_m"))))
-                att_t.append((t, attitude_deg(d["truth"].get("euler_rad"))))
+                tr = d["truth"]
+                tru.append((t, neu(tr.get("position_m"))))
+                att_t.append((t, attitude_deg(tr.get("euler_rad"))))
+                e_pos.append((t, _diff(est[-1][1], tru[-1][1])))
+                e_vel.append((t, _diff(_vec_neu(e.get("velocity_mps")),
+                                       _vec_neu(tr.get("velocity_mps")))))  # fmt: skip
+                e_att.append((t, _diff(att[-1][1][:2], att_t[-1][1][:2])))
         elif topic == "status" and "armed" in d:
             if not armed or armed[-1][1] != bool(d["armed"]):
                 armed.append((t, bool(d["armed"])))
@@ -165,6 +175,7 @@ def load_flight(jsonl: Path, home_ned=None) -> Flight:
         est=_series(est), truth=_series(tru), att=_series(att), att_truth=_series(att_t),
         ref_pos=_series(rp), ref_heading=_series(ry), ref_source=sources or None, armed=armed,
         u_cmd=_series(uc), u_app=_series(ua), att_d=_series(ad), d_t=_series(dt),
+        est_err=_series(e_pos), vel_err=_series(e_vel), att_err=_series(e_att),
         d_tau=_series(dtau), events=events, t0_s=t0,
         aux={k: s for k, v in aux.items() if (s := _series(v)) is not None},
         nn={k: s for k, v in nn.items() if (s := _series(v)) is not None},
@@ -177,6 +188,24 @@ def load_flight(jsonl: Path, home_ned=None) -> Flight:
     unwrap_deg(f.ref_heading, 0)
     f.pos, f.pos_source = (f.truth, "truth") if f.truth is not None else (f.est, "estimate")
     return f
+
+
+def _vec_neu(v) -> list[float]:
+    """A world ENU vector (a velocity: no home offset) -> N, E, U."""
+    x = _arr(v, 3)
+    return [x[1], x[0], x[2]]
+
+
+def _diff(a, b) -> list[float]:
+    """a - b per component (NaN where either is missing)."""
+    return [float(x) - float(y) for x, y in zip(a, b, strict=True)]
+
+
+def _rms(s: Series | None) -> list[float] | None:
+    if s is None:
+        return None
+    y = s.y[np.all(np.isfinite(s.y), axis=1)]
+    return [round(float(v), 4) for v in np.sqrt(np.mean(y**2, 0))] if len(y) else None
 
 
 def _num(v) -> float:
@@ -319,11 +348,10 @@ def compute_metrics(f: Flight) -> dict:
             for name, mode, a, b in segs
         ],
     }
-    if f.truth is not None and f.est is not None and len(f.truth.t) == len(f.est.t):
-        d = f.est.y - f.truth.y
-        d = d[np.all(np.isfinite(d), axis=1)]
-        if len(d):
-            out["estimate_error_rms_m"] = [round(float(v), 4) for v in np.sqrt(np.mean(d**2, 0))]
+    for key, s in (("estimate_error_rms_m", f.est_err), ("velocity_error_rms_mps", f.vel_err),
+                   ("attitude_error_rms_deg", f.att_err)):  # fmt: skip
+        if (r := _rms(s)) is not None:
+            out[key] = r
     return out
 
 

@@ -3,7 +3,9 @@
 Every axis has its unit; time is seconds from the recording's start; the limits drawn are the
 wire's (quadsil.wire: u1 in [0, 9] N, |u2..u4| <= 8 N·m), each panel with its own legend.
 Figures: tracking (N, E, U vs reference), path3d, attitude (estimate, truth, desired), error
-(|p - p_d|, log), inputs (commanded over applied), observer (with the true disturbance when
+(|p - p_d|, log), inputs (commanded over applied), estimate (estimate - truth of position,
+velocity, roll/pitch, when the telemetry has the plant's truth: at hover the centimetres the
+tracking figure's metres hide), observer (with the true disturbance when
 the scenario's model is known in closed form), internals (anti-windup states, network weight
 norms: when the recording has them).
 """
@@ -164,6 +166,8 @@ def draw_all(f, segs, err, out_dir: Path, stem: str, truth_d=None) -> list[Path]
 
     if f.u_app is not None:
         _inputs(plt, f, segs, save)
+    if f.est_err is not None:
+        _estimate(plt, f, segs, save)
     if f.d_t is not None or f.d_tau is not None:
         _observer(plt, f, segs, save, truth_d)
     if f.aux or f.nn:
@@ -200,6 +204,32 @@ def _inputs(plt, f, segs, save) -> None:
     fig.suptitle("Control inputs: commanded (dashed) over applied (saturated)")
     fig.tight_layout()
     save(fig, "inputs")
+
+
+def _estimate(plt, f, segs, save) -> None:
+    """The estimator against the plant's truth: estimate - truth per axis, RMS in the legend."""
+    panels = [(f.est_err, "position est - true [m]", "NEU"),
+              (f.vel_err, "velocity est - true [m/s]", "NEU"),
+              (f.att_err, "attitude est - true [deg]", ("roll", "pitch"))]  # fmt: skip
+    panels = [p for p in panels if p[0] is not None]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.3 * len(panels) + 0.8), sharex=True,
+                             squeeze=False)  # fmt: skip
+    for ax, (s, name, comps) in zip(axes[:, 0], panels, strict=True):
+        _shade(ax, segs, label=ax is axes[0, 0])
+        for i, c in enumerate(comps):
+            y = s.y[:, i]
+            ok = np.isfinite(y)
+            rms = float(np.sqrt(np.mean(y[ok] ** 2))) if ok.any() else float("nan")
+            ax.plot(s.t, y, f"C{i}", lw=0.9, label=f"{c} (RMS {rms:.3g})")
+        _robust_ylim(ax, s.y)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7, ncol=3)
+    axes[-1, 0].set_xlabel(T_LABEL)
+    fig.suptitle("Estimate against the plant's truth (telemetry's state.truth)", fontsize=10)
+    fig.tight_layout()
+    save(fig, "estimate")
 
 
 def _observer(plt, f, segs, save, truth_d) -> None:

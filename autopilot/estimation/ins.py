@@ -50,6 +50,7 @@ H_BARO = (1.0, 0.0, 0.0, 1.0)  # baro down-position = p_down + offset
 HISTORY_S = 0.6  # estimates kept for delay compensation: gps_delay_s <= 0.5
 TILT_LP_TAU_S = 2.0  # low-pass of the tilt disagreement reported as attitude_std_rad
 ALIGN_ACCEL_TOL_MPS2 = 2.5  # | |f| - g | allowed at alignment
+TRUTH_INIT_STD_M = 0.01  # 1-sigma of a position/velocity taken from HIL_STATE_QUATERNION
 
 
 class InsEstimator:
@@ -58,8 +59,10 @@ class InsEstimator:
     @property
     def consumes(self) -> frozenset[int]:
         """Plant messages used beyond HIL_SENSOR/HIL_GPS: HIL_STATE_QUATERNION (115) only to
-        align on, when ekf.initial_attitude = "truth"."""
-        return frozenset({115}) if self.params.ekf.initial_attitude == "truth" else frozenset()
+        start on, when ekf.initial_attitude or ekf.initial_position is "truth"."""
+        p = self.params.ekf
+        uses_truth = "truth" in (p.initial_attitude, p.initial_position)
+        return frozenset({115}) if uses_truth else frozenset()
 
     def __init__(self, params: EstimatorParams | None = None):
         self.params = params or EstimatorParams()
@@ -73,9 +76,12 @@ class InsEstimator:
         self.kf_ne = AxisKF(2, p.accel_noise_mps2_rthz, p.accel_bias_noise_mps3_rthz, 0.0)
         self.kf_d = AxisKF(1, p.accel_noise_mps2_rthz, p.accel_bias_noise_mps3_rthz, 0.0)
         self.kf_d.q_c = p.baro_offset_noise_m_rts**2
+        self._q_v0 = p.accel_noise_mps2_rthz**2
+        self._q_gain = p.accel_noise_per_accel_rthz**2
         self.decl_rad = math.radians(p.mag_declination_deg)
         self.aligned = False
         self._truth_q: tuple[float, float, float, float] | None = None
+        self._truth_pv: StateQuaternionMeasurement | None = None  # ekf.initial_position = truth
         self.pos_ready = False
         self.baro_ready = False
         self.align_usec = -1
@@ -161,7 +167,11 @@ class InsEstimator:
         if not self.aligned and self._truth_q is not None:
             self.att.reset(self._truth_q)  # the experiment's known initial attitude
             self.aligned = True
-            self.align_usec = self.last_imu_usec = t
+            # known, not coarse: no fast alignment. With 8x gains the gravity reference of the
+            # paper's start (free fall, then 1 g of manoeuvre) pulled it 6 deg off in 1 s, the
+            # KF learnt the 0.4 m/s^2 of tilt leak as an accelerometer bias and kept it ~15 s
+            self.align_usec = t - int(self.params.ekf.align_time_s * 1e6) - 1
+            self.last_imu_usec = t
             return
         if not self.aligned:
             fn = math.sqrt(fx * fx + fy * fy + fz * fz)
@@ -215,6 +225,11 @@ class InsEstimator:
         c[2] += ad * dt
         if self.pos_ready:
             ne, d = self.kf_ne, self.kf_d
+            # process noise: the accelerometer's own (small) plus what an attitude error leaks
+            # into R f when the vehicle manoeuvres (an error's leak grows with the tilt rates)
+            az = ad + G_MPS2
+            k = self._q_gain
+            ne.q_v = d.q_v = self._q_v0 + k * (an * an + ae * ae + az * az)
             ne.predict((an, ae), dt)
             d.predict((ad + G_MPS2,), dt)
             # the output predictor integrates the same input (bias removed) and follows the KF
@@ -299,7 +314,13 @@ class InsEstimator:
         r_alt = max(epv, p.gps_alt_noise_min_m) ** 2
         r_vel = p.gps_vel_noise_mps**2
         if not self.pos_ready:
-            self._init_position((pn, pe, pd), v, r_pos, r_alt, r_vel)
+            if self._truth_pv is not None:  # the experiment's known initial state
+                s = self._truth_pv
+                pos = self._origin.geodetic_to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+                q = TRUTH_INIT_STD_M**2  # the wire's quantisation (degE7, mm, cm/s)
+                self._init_position(pos, s.vel_ned_mps, q, q, q)
+            else:
+                self._init_position((pn, pe, pd), v, r_pos, r_alt, r_vel)
             return
         t_meas = t - int(p.gps_delay_s * 1e6)
         past = self._history_at(t_meas)
@@ -414,9 +435,12 @@ class InsEstimator:
 
     # ------------------------------------------------------------------ unused inputs
     def on_state_quaternion(self, m: StateQuaternionMeasurement) -> None:
-        # Kept only to align on (ekf.initial_attitude = "truth"), never fused.
-        if not self.aligned and self.params.ekf.initial_attitude == "truth":
+        # Kept only to start on (ekf.initial_attitude/initial_position = "truth"), never fused.
+        p = self.params.ekf
+        if not self.aligned and p.initial_attitude == "truth":
             self._truth_q = m.q_ned_frd
+        if not self.pos_ready and p.initial_position == "truth":
+            self._truth_pv = m
 
     def on_odometry(self, m: OdometryMeasurement) -> None:
         return None

@@ -65,7 +65,7 @@ class MocapEstimator:
         self.last_time_usec = 0
         self.body_rate_frd: tuple[float, ...] = (0.0, 0.0, 0.0)
         op = self.params.output
-        self.out = OutputPredictor(op.tau_vel_s, op.tau_pos_s)
+        self.out = OutputPredictor(p.output_tau_s, p.output_tau_s)
         self.gyro_lp = GyroLowPass(op.gyro_cutoff_hz, 500.0)
         self.gate = Gate(p.pos_gate_sigma)
         self.counters = {"imu": 0, "odometry": 0, "rejected_nonfinite": 0, "resets": 0}

@@ -43,8 +43,8 @@ RETUNE_AFTER = 8
 class OutputPredictor:
     """Smooth, current position/velocity (world NED) tracking a Kalman filter's."""
 
-    tau_vel_s: float = 0.25  # PX4 EKF2_TAU_VEL
-    tau_pos_s: float = 0.25  # PX4 EKF2_TAU_POS
+    tau_vel_s: float = 0.4  # PX4 EKF2_TAU_VEL is 0.25 (docs/estimation.md: why 0.35)
+    tau_pos_s: float = 0.4  # PX4 EKF2_TAU_POS is 0.25
     p: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     v: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     ready: bool = False

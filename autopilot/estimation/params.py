@@ -113,6 +113,14 @@ class EkfParams:
             "vehicle gives the accelerometer nothing to align on); sensors only afterwards",
         ),
     )
+    initial_position: str = field(
+        default="gps",
+        metadata=spec(
+            choices=("gps", "truth"),
+            doc="start position/velocity at the first GPS fix (gps, its 0.3 m noise and all), or "
+            "at the first HIL_STATE_QUATERNION's (truth: the paper's known xi_0); GPS afterwards",
+        ),
+    )
     att_kp: float = field(
         default=0.6, metadata=spec(doc="tilt correction gain", min=0.0, unit="rad/s per rad")
     )
@@ -146,20 +154,29 @@ class EkfParams:
     )
     # position/velocity Kalman filter (states per axis: p, v, accel bias, [baro offset])
     accel_noise_mps2_rthz: float = field(
-        default=0.25,
+        default=0.005,
         metadata=spec(
             doc="velocity process noise (accel + tilt errors)", min=0.0, unit="m/s^2/rtHz"
         ),
     )
+    accel_noise_per_accel_rthz: float = field(
+        default=0.05,
+        metadata=spec(
+            doc="velocity process noise added per m/s^2 of estimated acceleration (the tilt "
+            "errors of manoeuvres leak g x error into it)",
+            min=0.0,
+            unit="1/rtHz",
+        ),
+    )
     accel_bias_noise_mps3_rthz: float = field(
-        default=0.002,
+        default=0.001,
         metadata=spec(doc="accelerometer bias random walk", min=0.0, unit="m/s^3/rtHz"),
     )
     accel_bias_init_std_mps2: float = field(
         default=0.2, metadata=spec(doc="initial accelerometer bias 1-sigma", min=0.0, unit="m/s^2")
     )
     baro_offset_noise_m_rts: float = field(
-        default=0.02, metadata=spec(doc="baro offset random walk", min=0.0, unit="m/rts")
+        default=0.002, metadata=spec(doc="baro offset random walk", min=0.0, unit="m/rts")
     )
     gps_pos_noise_min_m: float = field(
         default=0.3, metadata=spec(doc="floor on the reported eph", min=0.01, unit="m")
@@ -168,7 +185,7 @@ class EkfParams:
         default=0.5, metadata=spec(doc="floor on the reported epv", min=0.01, unit="m")
     )
     gps_vel_noise_mps: float = field(
-        default=0.1, metadata=spec(doc="GPS velocity 1-sigma per axis", min=0.01, unit="m/s")
+        default=0.05, metadata=spec(doc="GPS velocity 1-sigma per axis", min=0.01, unit="m/s")
     )
     gps_delay_s: float = field(
         default=0.0,
@@ -217,6 +234,17 @@ class MocapParams:
     gyro_bias_max_radps: float = field(
         default=0.1, metadata=spec(doc="gyro bias estimate limit", min=0.0, unit="rad/s")
     )
+    output_tau_s: float = field(
+        default=0.25,
+        metadata=spec(
+            doc="mocap's output predictor time constant, velocity and position (EKF2's 0.25; "
+            "[output] tau_vel_s/tau_pos_s are ekf's: mocap's corrections are mm, and a longer "
+            "tau only lags its 100+ Hz fixes)",
+            min=0.001,
+            max=10.0,
+            unit="s",
+        ),
+    )
 
 
 @dataclass(frozen=True)
@@ -232,18 +260,18 @@ class OutputParams:
         ),
     )
     tau_vel_s: float = field(
-        default=0.25,
+        default=0.4,
         metadata=spec(
-            doc="time constant spreading the velocity corrections (EKF2_TAU_VEL)",
+            doc="ekf: time constant spreading the velocity corrections (EKF2_TAU_VEL)",
             min=0.001,
             max=10.0,
             unit="s",
         ),
     )
     tau_pos_s: float = field(
-        default=0.25,
+        default=0.4,
         metadata=spec(
-            doc="time constant spreading the position corrections (EKF2_TAU_POS)",
+            doc="ekf: time constant spreading the position corrections (EKF2_TAU_POS)",
             min=0.001,
             max=10.0,
             unit="s",

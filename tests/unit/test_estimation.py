@@ -332,7 +332,9 @@ def test_time_jump_back_reinitialises():
 
 
 def test_covariance_blowup_makes_invalid():
-    hp = HealthParams(max_position_std_m=0.5, gps_timeout_s=30.0)
+    # 7 s of dead reckoning at hover grow the position 1-sigma from ~0.05 m to ~0.25 m with the
+    # accelerometer's process noise (0.005 m/s^2/rtHz + the manoeuvre term): 0.2 m is crossed
+    hp = HealthParams(max_position_std_m=0.2, gps_timeout_s=30.0)
     est = make_estimator("ekf", EstimatorParams(origin=OriginParams(mode="configured"), health=hp))
 
     def hook(truth, imu, gps):

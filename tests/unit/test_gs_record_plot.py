@@ -25,6 +25,8 @@ def _write_flight(path, offset_x: float = 0.1, t0: float = 0.0, armed_from: floa
                   lam: bool = False) -> None:  # fmt: skip
     """10 s: hover 0..4 s, then a 'trajectory' (generic source, named by a gs/event mark).
     Truth sits offset_x east of the reference; u1 commanded 10 N, applied 9 N for t < 1 s.
+    The estimate: the true position, at rest where the truth moves 0.05 m/s east, level where
+    the truth is rolled 0.01 rad.
     Autopilot clock t0 + t; disarmed before armed_from; lam: anti-windup states, NN norms."""
     lines = []
 
@@ -40,8 +42,10 @@ def _write_flight(path, offset_x: float = 0.1, t0: float = 0.0, armed_from: floa
         tt = max(t, 4.0)  # a hold at the trajectory's start, then the trajectory
         ref = [math.sin(tt), 0.5 * tt, 2.0]
         pos = [ref[0] + offset_x, ref[1], ref[2]]
-        put("state", t, estimate={"position_m": pos, "euler_rad": [0, 0, 0]},
-            truth={"position_m": pos})  # fmt: skip
+        put("state", t, estimate={"position_m": pos, "euler_rad": [0, 0, 0],
+                                  "velocity_mps": [0.0, 0.0, 0.0]},
+            truth={"position_m": pos, "euler_rad": [0.01, 0, 0],
+                   "velocity_mps": [0.05, 0.0, 0.0]})  # fmt: skip
         if k % 2 == 0:  # 50 Hz
             src = "AUTO.LOITER" if t < 4.0 else "AUTO.TRAJECTORY"
             put("reference", t, source=src, position_m=ref, yaw_rad=0.0)
@@ -72,8 +76,12 @@ def test_plot_metrics_and_figures(tmp_path) -> None:
     assert m["segments"][1]["duration_s"] == pytest.approx(6.0, abs=0.03)
     assert "saturated_fraction" in m["segments"][0]
     kinds = sorted(p.name for p in res.figures)
-    kinds_all = ("attitude", "error", "inputs", "observer", "path3d", "tracking")
+    kinds_all = ("attitude", "error", "estimate", "inputs", "observer", "path3d", "tracking")
     assert kinds == [f"f_{k}.png" for k in kinds_all]
+    # estimate - truth at the rows with both (N E U; roll, pitch in degrees, MAVLink's sense)
+    assert m["estimate_error_rms_m"] == [0.0, 0.0, 0.0]
+    assert m["velocity_error_rms_mps"] == pytest.approx([0.0, 0.05, 0.0], abs=1e-4)
+    assert m["attitude_error_rms_deg"] == pytest.approx([math.degrees(0.01), 0.0], abs=1e-3)
     for p in res.figures:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
     assert json.loads(res.metrics_path.read_text())["flight"]["rmse_m"] == fl["rmse_m"]
