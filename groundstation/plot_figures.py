@@ -206,6 +206,14 @@ def _inputs(plt, f, segs, save) -> None:
     save(fig, "inputs")
 
 
+def _finish(fig, last_ax, title: str, save, name: str) -> None:
+    """Time axis label on the bottom panel, the title, layout, and save as `name`."""
+    last_ax.set_xlabel(T_LABEL)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save(fig, name)
+
+
 def _estimate(plt, f, segs, save) -> None:
     """The estimator against the plant's truth: estimate - truth per axis, RMS in the legend."""
     panels = [(f.est_err, "position est - true [m]", "NEU"),
@@ -226,10 +234,8 @@ def _estimate(plt, f, segs, save) -> None:
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
-    axes[-1, 0].set_xlabel(T_LABEL)
-    fig.suptitle("Estimate against the plant's truth (telemetry's state.truth)", fontsize=10)
-    fig.tight_layout()
-    save(fig, "estimate")
+    _finish(fig, axes[-1, 0], "Estimate against the plant's truth (telemetry's state.truth)",
+            save, "estimate")  # fmt: skip
 
 
 def _observer(plt, f, segs, save, truth_d) -> None:
@@ -271,7 +277,5 @@ def _internals(plt, f, segs, save) -> None:
         ax.set_ylabel("auxiliary states |lambda_i|" if kind == "aux" else "weight norm ||W||")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=4)
-    axes[-1, 0].set_xlabel(T_LABEL)
-    fig.suptitle("Controller internals: anti-windup states and network weights", fontsize=10)
-    fig.tight_layout()
-    save(fig, "internals")
+    _finish(fig, axes[-1, 0], "Controller internals: anti-windup states and network weights",
+            save, "internals")  # fmt: skip
