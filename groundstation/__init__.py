@@ -3,3 +3,16 @@
 import os
 
 os.environ.setdefault("MAVLINK20", "1")
+# Every link here opens with dialect="common"; without this, importing mavutil first loads
+# its default "all" dialect too (~0.25 s of CPU per process start, for nothing).
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+
+# pymavlink.mavutil imports mavexpression (log-filter expressions, which gs never evaluates),
+# and through it numpy: 0.37 s of CPU of a ~1 s start-up of every gs command. Loaded lazily,
+# it costs nothing unless a condition string is evaluated. gs commands that need numpy
+# (trajectories, plots) import it themselves.
+from quadsil.lazyimport import import_lazily
+
+import_lazily("pymavlink.mavexpression")
+# mavutil also imports the MAVLink 1 "all" dialect (for pyinstaller, it says): 0.1 s, unused.
+import_lazily("pymavlink.dialects.v10.all")
