@@ -52,6 +52,14 @@ GROUND_CONTACT_S = 0.02
 # estimate's descent speed decays over ~0.3 s after an inelastic touchdown, and meanwhile
 # the attitude loop chased the tilt a thrust vector near zero asks for into its limits.
 VZ_RATE_TAU_S = 0.05  # low-pass of d(vz)/dt: 1 cm/s quantisation (truth) -> 0.2 m/s^2
+# Impact: the estimate's vertical acceleration above what the thrust can give (u1/m - g) by
+# this much is the ground pushing back, at once (PX4's "hit ground": descending commanded,
+# not descending). It must not wait for the thrust to drop: the velocity loop cuts the thrust
+# as the descent stops, and with it the thrust vector's vertical part, so the tilt it asks for
+# (and the command filter's derivatives of it) drove the moments into their 8 N m limit within
+# 30 ms of touchdown. The margin: the light wind's 0.2 + 0.2 m/s^2 gusts, a few % of mass
+# error (0.3 m/s^2) and the low-passed 1 cm/s quantisation of truth (0.2 m/s^2), with room.
+IMPACT_MARGIN_MPS2 = 1.5
 
 
 @dataclass
@@ -135,7 +143,7 @@ class FlightLogic:
         if why is not None:
             return False, why
         self.armed = True
-        self._ground_z = self._state.position_m[2]  # home's height: where landing stops
+        self._ground_z = self._state.position_m[2]  # home's height: RTL climbs above it
         self._hold_here()
         self._emit(mav.SEV_INFO, "Armed")
         if self.mode == "AUTO.TAKEOFF" or self._pending_takeoff:
@@ -464,9 +472,14 @@ class FlightLogic:
 
     def _land_reference(self, t_s: float) -> Reference:
         # Velocity ramps to -land_speed within the vertical accel limit, x/y/yaw held. The
-        # position stops at home's ground height (it never dives below the ground); the
-        # descent velocity stays until touchdown is detected, as PX4's land keeps its
-        # velocity setpoint: the ground, not the reference, ends the descent.
+        # height follows the ramp but never goes below the estimate: PX4's land is a velocity
+        # setpoint (its z setpoint is NaN), so nothing pulls the vehicle into the ground (a
+        # reference below it) and nothing holds it up above the ground (one stopped at home's
+        # height at arming, which the estimate's vertical wander misplaces by decimetres: the
+        # position error then cancelled the descent error, the thrust stayed at hover, and the
+        # land detector waited 1.6 s with the moments winding into their limit against the
+        # pinned vehicle). The descent velocity stays until touchdown is detected: the
+        # ground, not the reference, ends the descent.
         r0 = self._land_ref
         v = self.params.land_speed_mps
         a = self.params.max_accel_xy_mps2
@@ -478,8 +491,9 @@ class FlightLogic:
             dz, vz, az = -0.5 * a * t_ramp * t_ramp - v * (tt - t_ramp), -v, 0.0
         p = r0.position_m
         z = p[2] + dz
-        if z <= self._ground_z:
-            z, az = min(p[2], self._ground_z), 0.0
+        z_est = self._state.position_m[2]
+        if z < z_est:  # the vehicle lags the ramp: track the descent speed only
+            z, az = z_est, 0.0
         return Reference(
             position_m=(p[0], p[1], z),
             velocity_mps=(0.0, 0.0, vz),
@@ -488,20 +502,24 @@ class FlightLogic:
         )
 
     def _touchdown(self, t_s: float, s: VehicleState) -> int:
-        """TOUCHDOWN_NONE, _MAYBE (ground contact: still and low thrust for GROUND_CONTACT_S)
-        or _LANDED (for all of land_detect_time_s)."""
+        """TOUCHDOWN_NONE, _MAYBE (ground contact: an impact, at once; or low thrust while
+        still or held up, for GROUND_CONTACT_S) or _LANDED (contact for all of
+        land_detect_time_s, still at the end)."""
         p = self.params
         v = s.velocity_mps
         still = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) < p.land_detect_speed_mps
         low_thrust = self._u1_last < p.land_detect_thrust_frac * self.hover_thrust_n
-        held_up = self._vz_rate_mps2(t_s, v[2]) > -0.5 * (1.0 - p.land_detect_thrust_frac) * 9.81
-        if low_thrust and (still or held_up) and (t_s - self._land_t0) > 0.5:
+        rate = self._vz_rate_mps2(t_s, v[2])
+        held_up = rate > -0.5 * (1.0 - p.land_detect_thrust_frac) * 9.81
+        free_accel = 9.81 * (self._u1_last / self.hover_thrust_n - 1.0)  # up, m/s^2, in the air
+        impact = rate > free_accel + IMPACT_MARGIN_MPS2
+        if (impact or (low_thrust and (still or held_up))) and (t_s - self._land_t0) > 0.5:
             if self._land_since is None:
                 self._land_since = t_s
             held = t_s - self._land_since
             if held >= p.land_detect_time_s and still:
                 return TOUCHDOWN_LANDED
-            return TOUCHDOWN_MAYBE if held >= GROUND_CONTACT_S else TOUCHDOWN_NONE
+            return TOUCHDOWN_MAYBE if held >= GROUND_CONTACT_S or impact else TOUCHDOWN_NONE
         self._land_since = None
         return TOUCHDOWN_NONE
 

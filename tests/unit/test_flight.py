@@ -8,7 +8,6 @@ import pytest
 
 from autopilot.flight.governor import Limits, Segment
 from autopilot.flight.logic import (
-    GROUND_CONTACT_S,
     LANDED_IN_AIR,
     LANDED_ON_GROUND,
     FlightLogic,
@@ -101,11 +100,13 @@ def test_takeoff_hold_land_disarm() -> None:
     assert fl._ref.position_m[2] == pytest.approx(2.0, abs=1e-6)
     # climb never asked for more than the up-acceleration limit
     assert fl.land()[0]
-    # descend with perfect tracking until z reaches 0, then sit on the ground with low thrust
+    # descend with perfect velocity tracking (the land reference holds no height below the
+    # vehicle: PX4's land is a velocity setpoint) until z reaches 0, then sit on the ground
+    # with low thrust
     state = VehicleState(position_m=(0, 0, 2.0))
     while t < 60.0 and fl.armed:
         out = fl.update(t, state, 7.85 if state.position_m[2] > 0 else 3.0)
-        z = max(0.0, out.reference.position_m[2])
+        z = max(0.0, state.position_m[2] + out.reference.velocity_mps[2] * 0.01)
         vz = out.reference.velocity_mps[2] if z > 0 else 0.0
         state = VehicleState(position_m=(0, 0, z), velocity_mps=(0, 0, vz))
         t += 0.01
@@ -155,10 +156,12 @@ def test_maybe_landed_idles_the_motors_then_disarms() -> None:
         t += 0.01
     idle = [tt for tt, on, armed in outs if not on and armed]
     assert idle, "no maybe-landed phase"
-    # idles from 0.5 s (landing starts counting) + the ground-contact time
-    assert idle[0] == pytest.approx(t0 + 0.5 + GROUND_CONTACT_S, abs=0.03)
+    # idles from 0.5 s (landing starts counting): 3 N cannot hold the vehicle up, so its
+    # not sinking is the ground's push (an impact, IMPACT_MARGIN_MPS2): at once, without
+    # waiting GROUND_CONTACT_S
+    assert idle[0] == pytest.approx(t0 + 0.5, abs=0.015)
     assert not fl.armed and fl.landed_state == LANDED_ON_GROUND
-    assert t - idle[0] == pytest.approx(p.land_detect_time_s - GROUND_CONTACT_S, abs=0.03)
+    assert t - idle[0] == pytest.approx(p.land_detect_time_s, abs=0.015)
 
 
 def test_ground_contact_while_the_estimate_still_sinks() -> None:
@@ -189,6 +192,36 @@ def test_ground_contact_while_the_estimate_still_sinks() -> None:
         assert out.motors_on
         vz -= 2.0 * 0.01
         t += 0.01
+
+
+def _descend_then(fl: FlightLogic, t0: float, accel_up_mps2: float, u1_n: float) -> float | None:
+    """From t0 + 0.6 s of a 0.5 m/s descent at hover thrust, the estimate's descent changes at
+    accel_up_mps2 with u1_n applied (1 ms ticks): the time the motors idle after that, or None
+    within 0.3 s."""
+    t, vz, dt = t0, -0.5, 0.001
+    t_change = t0 + 0.6
+    while t < t_change + 0.3:
+        changing = t >= t_change
+        out = fl.update(t, VehicleState(velocity_mps=(0, 0, vz)), u1_n if changing else 7.85)
+        if not out.motors_on:
+            return t - t_change
+        if changing:
+            vz = min(0.0, vz + accel_up_mps2 * dt)
+        t += dt
+    return None
+
+
+def test_touchdown_impact_idles_the_motors_within_ms() -> None:
+    # The plant's IMU feels the inelastic stop (-0.5 m/s within 50 ms: +10 m/s^2) at hover
+    # thrust: the thrust cannot give that, the ground does; the motors idle before the velocity
+    # loop has cut the thrust (which tilts the thrust vector's command into the moment limits).
+    fl = _logic()
+    after = _descend_then(fl, _landing_on_ground(fl), 10.0, 7.85)
+    assert after is not None and after < 0.015
+    # In the air: braking at +1.4 m/s^2 with the thrust that gives it (9 N on 0.8 kg) plus a
+    # gust of +0.5 m/s^2 is flight, not contact.
+    fl2 = _logic()
+    assert _descend_then(fl2, _landing_on_ground(fl2), 1.4 + 0.5, 9.0) is None
 
 
 def test_maybe_landed_false_alarm_resumes_control() -> None:

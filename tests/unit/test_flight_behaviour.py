@@ -106,7 +106,8 @@ def test_land_detection_still_disarms_on_the_ground() -> None:
     state, t_end = VehicleState(position_m=(0.0, 0.0, 1.0)), t + 20.0
     while fl.armed and t < t_end:
         out = fl.update(t, state, 7.85 if state.position_m[2] > 0 else 3.0)
-        z = max(0.0, out.reference.position_m[2])
+        # perfect velocity tracking: the land reference is a descent speed (as PX4's)
+        z = max(0.0, state.position_m[2] + out.reference.velocity_mps[2] * DT)
         state = VehicleState(position_m=(0, 0, z), velocity_mps=(0, 0, 0.0 if z <= 0 else -0.5))
         t += DT
     assert not fl.armed and fl.landed_state == LANDED_ON_GROUND
