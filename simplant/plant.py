@@ -138,6 +138,7 @@ class Plant:
             self._s = self._pinned(self._s)
         self._impact_mps2: Vec3 = ZERO3  # touchdown delta-v / TOUCHDOWN_STOP_S, ENU
         self._impact_left_s = 0.0
+        self._pinned_dv: Vec3 | None = None  # delta-v of the touchdowns in this step, ENU
         self._state = self._make_state(ZERO4, ZERO4)
         self.sensors.prime(self._state)
 
@@ -175,7 +176,6 @@ class Plant:
         dist, h = self._dist, self.physics_period_s
         s, k = self._s, self._k
         rk4 = self._rk4
-        was_flying, v0 = not self._on_ground, s[3:6]
         if not self._ground_on:
             for _ in range(n):
                 s = rk4(s, u_a, k * h, h, dist)
@@ -186,10 +186,14 @@ class Plant:
                 k += 1
         self._s, self._k = s, k
         self._state = self._make_state(u_c, u_a)
-        if was_flying and self._on_ground:  # touched down in this step
-            v1 = self._state.velocity_mps
-            self._impact_mps2 = tuple((v1[i] - v0[i]) / TOUCHDOWN_STOP_S for i in range(3))
+        dv = self._pinned_dv
+        if dv is not None:  # touched down in this step (perhaps lifting off again within it)
+            # what is still to report of an earlier touchdown, plus this one's delta-v
+            left = self._impact_left_s
+            m = self._impact_mps2
+            self._impact_mps2 = tuple((m[i] * left + dv[i]) / TOUCHDOWN_STOP_S for i in range(3))  # type: ignore[assignment]
             self._impact_left_s = TOUCHDOWN_STOP_S
+            self._pinned_dv = None
         if self._impact_left_s > 0.0:  # exactly delta-v in all, whatever the step length
             dt = n * h
             w = min(dt, self._impact_left_s) / dt
@@ -221,7 +225,12 @@ class Plant:
             self._on_ground = False  # lift-off
         s = self._rk4(s, u, t_s, h, self._dist)
         if s[2] < self._ground_z:
-            # inelastic touchdown: stops on the plane
+            # inelastic touchdown: stops on the plane. Its delta-v is kept for the IMU even if
+            # the vehicle lifts off again before the step ends (thrust + disturbance near m g
+            # bounce it between ground and air: the step's end state then says "flying", and
+            # a 0.5 m/s stop went unreported: the estimate sank on through the ground)
+            dv = self._pinned_dv or ZERO3
+            self._pinned_dv = (dv[0] - s[3], dv[1] - s[4], dv[2] - s[5])
             self._on_ground = True
             s = self._pinned(s)
         return s

@@ -274,6 +274,25 @@ def test_ground_holds_the_vehicle_below_weight_and_releases_above():
     assert st.on_ground and st.velocity_mps == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.parametrize("thrust_frac", [0.5, 1.001])  # stays down; lifts off at once
+def test_touchdown_delta_v_reaches_the_imu_even_when_it_lifts_off_within_the_step(thrust_frac):
+    # The accelerometer must integrate to the true change of velocity across a touchdown
+    # (the IMU is the estimator's only news of it): also when thrust near m g lifts the
+    # vehicle off again before the 4 ms step ends (the step's end state then says
+    # "flying"; the 0.5 m/s stop used to go unreported and the estimate sank through the
+    # ground).
+    p = Plant(scenario=hover_scenario(), ideal=True)
+    p.set_state(position_m=(0.0, 0.0, 0.003), velocity_mps=(0.0, 0.0, -0.5))
+    v0, dt, integral = p.state.velocity_mps[2], 0.004, 0.0
+    touched = False
+    for _ in range(50):  # 0.2 s: the touchdown and all of its reporting
+        st = p.step((thrust_frac * M * G, 0.0, 0.0, 0.0), dt)
+        integral += st.accel_mps2[2] * dt
+        touched = touched or st.velocity_mps[2] > -0.4
+    assert touched
+    assert integral == pytest.approx(st.velocity_mps[2] - v0, abs=0.01)
+
+
 def test_ground_plane_height_and_disturbance_pushing_down():
     sc = hover_scenario(height_m=1.5)
     sc = dataclasses.replace(sc, initial=dataclasses.replace(sc.initial, position_m=(0, 0, 1.5)))
