@@ -103,12 +103,14 @@ def load_flight(jsonl: Path, home_ned=None) -> Flight:
     """The telemetry (world ENU from the local origin) in the operator's frame; home_ned:
     HOME_POSITION's x, y, z (the tlog's), else the status topic's home_m when it has one."""
     rows = read_jsonl(jsonl)
-    if home_ned is None:
+    if home_ned is None:  # the first home once armed (set at arming), else the first
         for topic, d in rows:
             h = d.get("home_m") if topic == "status" else None
             if isinstance(h, list) and len(h) == 3 and None not in h:
-                home_ned = frames.enu_to_ned(h)
-                break
+                if home_ned is None or d.get("armed"):
+                    home_ned = frames.enu_to_ned(h)
+                if d.get("armed"):
+                    break
     times = [d["t_s"] for _, d in rows if isinstance(d.get("t_s"), (int, float))]
     t0 = float(min(times)) if times else 0.0
 

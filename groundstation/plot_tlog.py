@@ -27,11 +27,23 @@ def _open(tlog: Path):
 
 
 def home_ned(tlog: Path) -> tuple[float, float, float] | None:
-    """The first HOME_POSITION's x, y, z (local NED, m), or None."""
+    """The flight's home (local NED x, y, z, m): the first HOME_POSITION after the vehicle
+    armed (PX4 sets home at arming; the one before it is the first valid estimate, which may
+    still have been settling), else the first one; None without any."""
     mlog = _open(tlog)
+    first = None
+    armed = False
     try:
-        m = mlog.recv_match(type="HOME_POSITION")
-        return None if m is None else (float(m.x), float(m.y), float(m.z))
+        while (m := mlog.recv_match(type=["HOME_POSITION", "HEARTBEAT"])) is not None:
+            if m.get_type() == "HEARTBEAT":
+                if m.type != MAV_TYPE_GCS and m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED:
+                    armed = True
+                continue
+            home = (float(m.x), float(m.y), float(m.z))
+            if armed:
+                return home
+            first = first or home
+        return first
     finally:
         mlog.close()
 
@@ -45,6 +57,7 @@ def load_tlog(tlog: Path) -> Flight:
     mlog = _open(tlog)
     vehicle = None
     home = None
+    armed_seen = home_armed = False
     t_boot = None  # the latest time_boot_ms seen, s
     lp, tgt, att, hb = [], [], [], []
     try:
@@ -57,8 +70,8 @@ def load_tlog(tlog: Path) -> Flight:
                 continue
             if hasattr(m, "time_boot_ms"):
                 t_boot = m.time_boot_ms / 1000.0
-            if kind == "HOME_POSITION" and home is None:
-                home = (m.x, m.y, m.z)
+            if kind == "HOME_POSITION" and (home is None or (armed_seen and not home_armed)):
+                home, home_armed = (m.x, m.y, m.z), armed_seen  # as home_ned()
             elif kind == "LOCAL_POSITION_NED":
                 lp.append((t_boot, (m.x, m.y, m.z)))
             elif kind == "POSITION_TARGET_LOCAL_NED":
@@ -67,6 +80,7 @@ def load_tlog(tlog: Path) -> Flight:
                 att.append((t_boot, [math.degrees(a) for a in (m.roll, m.pitch, m.yaw)]))
             elif kind == "HEARTBEAT" and t_boot is not None:
                 armed = bool(m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+                armed_seen = armed_seen or armed
                 hb.append((t_boot, _mode_name(m.custom_mode), armed))
     finally:
         mlog.close()

@@ -136,3 +136,27 @@ def test_tilt_zero_in_a_gains_file_is_a_config_error(tmp_path) -> None:
     f.write_text("[limits]\ntilt_max_deg = 0.0\n")
     with pytest.raises(ConfigError, match="tilt_max_deg"):
         load_control(f)
+
+
+def test_arming_waits_for_a_settled_height_estimate() -> None:
+    # PX4's "Preflight Fail: height estimate not stable": home is the estimate at arming, so an
+    # estimate still converging (here 0.2 m over 1 s after a reset to the first GPS fix, as in
+    # the demo) is refused until it has settled; the ground then reads 0 above home.
+    fl = _logic()
+    t, z = 0.0, 0.0
+    while t < 1.0:
+        fl.update(t, VehicleState(position_m=(0.0, 0.0, z)), 0.0)
+        z -= 0.2 * DT  # settling at 0.2 m/s
+        t += DT
+    ok, why = fl.arm(True)
+    assert not ok and why == "Preflight Fail: height estimate not stable"
+    while not fl.armed and t < 5.0:  # settled at z: arms within a few low-pass time constants
+        fl.update(t, VehicleState(position_m=(0.0, 0.0, z)), 0.0)
+        fl.arm(True)
+        t += DT
+    assert fl.armed and 1.0 < t < 3.0
+    # at rest with the estimate's usual wander (1 cm/s, 0.5 cm from its low-pass): arms at once
+    fl2 = _logic()
+    for k in range(200):
+        fl2.update(k * DT, VehicleState(position_m=(0.0, 0.0, 0.01 * k * DT)), 0.0)
+    assert fl2.arm(True)[0]

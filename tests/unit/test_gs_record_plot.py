@@ -115,9 +115,10 @@ def test_a_hold_whose_setpoint_moves_is_a_goto() -> None:
     assert [n for n, *_ in plot.segments(f)] == ["hold", "takeoff", "hold", "goto", "land"]
 
 
-def _tlog(path) -> None:
+def _tlog(path, home_at_arming_d_m: float | None = None) -> None:
     """A foreign tlog (MAVProxy's format): the vehicle disarmed, armed in AUTO.TAKEOFF, then
-    AUTO.LOITER, then disarmed; home 0.27 m north of the local origin."""
+    AUTO.LOITER, then disarmed; home 0.27 m north of the local origin (and, with
+    home_at_arming_d_m, re-set at arming to that down offset)."""
     from quadsil import px4modes
 
     f = open(path, "wb")  # noqa: SIM115
@@ -139,7 +140,19 @@ def _tlog(path) -> None:
         put(mav.attitude_encode(int(5000 + t * 1000), 0.0, 0.0, math.radians(90), 0, 0, 0))
         if k == 0:
             put(mav.home_position_encode(0, 0, 0, 0.27, 0.0, 0.0, (1, 0, 0, 0), 0, 0, 0))
+        if k == 31 and home_at_arming_d_m is not None:
+            d = home_at_arming_d_m
+            put(mav.home_position_encode(0, 0, 0, 0.27, 0.0, d, (1, 0, 0, 0), 0, 0, 0))
     f.close()
+
+
+def test_plot_takes_the_home_set_at_arming(tmp_path) -> None:
+    # home before arming is the first valid estimate (it may still be settling); PX4 sets
+    # home again at arming: the flight's heights are from that one
+    _tlog(tmp_path / "mav.tlog", home_at_arming_d_m=0.2)
+    assert plot_tlog.home_ned(tmp_path / "mav.tlog") == pytest.approx((0.27, 0.0, 0.2))
+    f = plot_tlog.load_tlog(tmp_path / "mav.tlog")
+    assert f.est.y[0] == pytest.approx([0.0, 0.0, 0.2])  # the ground, 0.2 m above that home
 
 
 def test_plot_reads_a_foreign_tlog_alone(tmp_path) -> None:
