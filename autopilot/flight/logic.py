@@ -143,7 +143,7 @@ class FlightLogic:
             estimate_reason,
             self.landed_state == LANDED_ON_GROUND,
             force,
-            self._height.deviation_m,
+            self._height.span_m,
         )
         if why is not None:
             return False, why

@@ -8,16 +8,19 @@ sends the text it returns (None: arming may go ahead).
 
 from __future__ import annotations
 
+from collections import deque
+
 PREFLIGHT_FAIL = "Preflight Fail: "
 ARMING_DENIED = "Arming denied: "
 
 
-# "Height estimate not stable": the estimate's height this far from its own 0.5 s low-pass
-# while the vehicle sits disarmed. Home is the estimate at arming, so an estimate still
-# settling (after the first GPS fix resets it to the fix's altitude, baro and the later fixes
-# pull it back over ~1 s: 0.2 m in the demo) put home that far above or below the ground,
-# and the landed vehicle read -0.2 m. At rest the estimate's wander is ~1 cm/s (0.5 cm here).
-HEIGHT_LP_TAU_S = 0.5
+# "Height estimate not stable": the estimate's height spans more than this over the last
+# HEIGHT_WINDOW_S while the vehicle sits disarmed. Home is the estimate at arming, so an
+# estimate still settling (the first GPS fix resets it to the fix's altitude; baro and the
+# later fixes pull it back over ~2.5 s: 0.23 m in the paper-ground demo) put home that far
+# above the ground and the landed vehicle read -0.2 m. At rest, settled, the ekf's 1 s span
+# is <= 1.8 cm (hover and paper-ground scenarios, 20 s).
+HEIGHT_WINDOW_S = 1.0
 HEIGHT_UNSTABLE_M = 0.03
 
 
@@ -26,12 +29,12 @@ def arming_refusal(
     estimate_reason: str,
     on_ground: bool,
     force: bool,
-    height_unsettled_m: float = 0.0,
+    height_span_m: float = 0.0,
 ) -> str | None:
     """The refusal text, or None to arm. `estimate_reason`: the estimator's own words for
     why it is not healthy ("waiting for a GPS 3D fix"); `force`: PX4's 21196 magic (skips
-    every check, as PX4's force-arm does); `height_unsettled_m`: how far the estimate's height
-    is from its low-pass (HeightSettle), PX4's "height estimate not stable" check."""
+    every check, as PX4's force-arm does); `height_span_m`: the estimate's height span over
+    the last second (HeightSettle), PX4's "height estimate not stable" check."""
     if force:
         return None
     if not estimate_ok:
@@ -39,25 +42,34 @@ def arming_refusal(
         return f"{PREFLIGHT_FAIL}estimator: {why}"
     if not on_ground:
         return f"{ARMING_DENIED}not landed"
-    if abs(height_unsettled_m) > HEIGHT_UNSTABLE_M:
+    if height_span_m > HEIGHT_UNSTABLE_M:
         return f"{PREFLIGHT_FAIL}height estimate not stable"
     return None
 
 
 class HeightSettle:
-    """The estimate's height minus its HEIGHT_LP_TAU_S low-pass (m), fed on the control ticks
-    while disarmed; a pause in the ticks (> 0.1 s) or a first sample restarts it."""
+    """The span (max - min, m) of the estimate's height over the last HEIGHT_WINDOW_S, fed on
+    the control ticks while disarmed (kept at 20 Hz: a crossing of a low-pass cannot fool
+    it, and 20 samples cost nothing); a pause in the ticks (> 0.1 s) restarts it."""
+
+    SAMPLE_S = 0.05
 
     def __init__(self) -> None:
         self._t: float | None = None
-        self._lp = 0.0
-        self.deviation_m = 0.0
+        self._samples: deque[tuple[float, float]] = deque()
 
-    def update(self, t_s: float, z_m: float) -> float:
+    def update(self, t_s: float, z_m: float) -> None:
         if self._t is None or not 0.0 <= t_s - self._t < 0.1:
-            self._lp = z_m  # a restart must not read as a jump
-        else:
-            self._lp += min(1.0, (t_s - self._t) / HEIGHT_LP_TAU_S) * (z_m - self._lp)
+            self._samples.clear()  # a restart must not read as a jump
         self._t = t_s
-        self.deviation_m = z_m - self._lp
-        return self.deviation_m
+        q = self._samples
+        if q and t_s - q[-1][0] < self.SAMPLE_S:
+            return
+        q.append((t_s, z_m))
+        while q and t_s - q[0][0] > HEIGHT_WINDOW_S:
+            q.popleft()
+
+    @property
+    def span_m(self) -> float:
+        zs = [z for _, z in self._samples]
+        return max(zs) - min(zs) if zs else 0.0

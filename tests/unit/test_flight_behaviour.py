@@ -150,12 +150,12 @@ def test_arming_waits_for_a_settled_height_estimate() -> None:
         t += DT
     ok, why = fl.arm(True)
     assert not ok and why == "Preflight Fail: height estimate not stable"
-    while not fl.armed and t < 5.0:  # settled at z: arms within a few low-pass time constants
+    while not fl.armed and t < 5.0:  # settled at z: arms once the 1 s window holds only that
         fl.update(t, VehicleState(position_m=(0.0, 0.0, z)), 0.0)
         fl.arm(True)
         t += DT
-    assert fl.armed and 1.0 < t < 3.0
-    # at rest with the estimate's usual wander (1 cm/s, 0.5 cm from its low-pass): arms at once
+    assert fl.armed and 1.7 < t < 2.1  # the window: 3 cm of the drift at most
+    # at rest with the estimate's usual wander (1 cm/s: 1 cm over the window): arms at once
     fl2 = _logic()
     for k in range(200):
         fl2.update(k * DT, VehicleState(position_m=(0.0, 0.0, 0.01 * k * DT)), 0.0)
