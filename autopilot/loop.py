@@ -36,6 +36,7 @@ from autopilot.counters import Counters
 from autopilot.estimation.base import EstimatorHealth
 from autopilot.failsafes import Action
 from autopilot.flight.logic import LANDED_IN_AIR, LANDED_ON_GROUND, Event, FlightLogic
+from autopilot.flight.preflight import HEIGHT_NOT_STABLE, HeightSettle
 from autopilot.gcs_router import GcsRouter, SetpointIntake
 from autopilot.interfaces import Controller, Estimator, PlantLink, TelemetrySink, Timing
 from autopilot.mavlink import plant_codec, streams
@@ -168,6 +169,7 @@ class Autopilot:
     _stop: bool = False
     _next_housekeeping: float = 0.0
     _health: EstimatorHealth | None = None
+    _height: HeightSettle = field(default_factory=HeightSettle)  # pre-arm: settled height
     _reference: Reference | None = None
     _last_gps: Any = None
     _ctrl_t_s: float | None = None  # autopilot time of the last controller update (None: reset)
@@ -525,6 +527,8 @@ class Autopilot:
         self._act(self.monitors.geofence.update(state.position_m, home, self._flying(), gf))
         if self._glue is not None:
             self._glue.after_tick(state.position_m, self.flight.mode)
+        if not self.flight.armed:
+            self._height.update(t, state.position_m[2])
         if self.home is None and health.valid and not self.flight.armed:
             self.set_home()  # PX4: home is the first valid global position, reset at arming
         self._maybe_autostart(health.valid)
@@ -604,10 +608,14 @@ class Autopilot:
 
     # --- what command handlers see (autopilot.commands.Vehicle) -----------------------------
     def estimate_ok(self) -> bool:
-        return self._health is not None and self._health.valid
+        """Healthy, and (PX4's "height estimate not stable" pre-arm check) its height
+        settled over the last second: home is set from it at arming."""
+        return self._health is not None and self._health.valid and self._height.settled
 
     def estimate_reason(self) -> str:
-        return self._health.reason if self._health is not None else "no sensor data yet"
+        if self._health is None:
+            return "no sensor data yet"
+        return self._health.reason if not self._health.valid else HEIGHT_NOT_STABLE
 
     def request_from_services(self, ep: GcsEndpoint, msg_id: int) -> bool:
         return self.router.request(ep, msg_id, self.time_boot_ms())

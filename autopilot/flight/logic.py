@@ -19,7 +19,7 @@ from typing import Any, Protocol
 
 from autopilot.flight.governor import Limits, Segment
 from autopilot.flight.offboard import OffboardFollower, OffboardSetpoint
-from autopilot.flight.preflight import HeightSettle, arming_refusal
+from autopilot.flight.preflight import arming_refusal
 from autopilot.params import FlightParams
 from autopilot.trajectory.blend import BlendedStart
 from autopilot.types import Reference, VehicleState
@@ -111,7 +111,6 @@ class FlightLogic:
     _mission_land: bool = False
     on_landed: Callable[[], None] | None = None  # called once at touchdown (landing detected)
     _traj_done: bool = False
-    _height: HeightSettle = field(default_factory=HeightSettle)  # pre-arm: settled height
 
     @property
     def reference(self) -> Reference:
@@ -139,11 +138,7 @@ class FlightLogic:
         if self.armed:
             return True, "already armed"
         why = arming_refusal(
-            estimate_ok,
-            estimate_reason,
-            self.landed_state == LANDED_ON_GROUND,
-            force,
-            self._height.span_m,
+            estimate_ok, estimate_reason, self.landed_state == LANDED_ON_GROUND, force
         )
         if why is not None:
             return False, why
@@ -368,7 +363,6 @@ class FlightLogic:
         self._t, self._state, self._u1_last = t_s, state, u1_applied_n
         if not self.armed:
             self.landed_state = LANDED_ON_GROUND
-            self._height.update(t_s, state.position_m[2])
             return self._out(False, self._rest_here(), True)
         idle = self.landed_state == LANDED_ON_GROUND
         if idle:

@@ -8,6 +8,7 @@ sends the text it returns (None: arming may go ahead).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 PREFLIGHT_FAIL = "Preflight Fail: "
@@ -22,19 +23,15 @@ ARMING_DENIED = "Arming denied: "
 # is <= 1.8 cm (hover and paper-ground scenarios, 20 s).
 HEIGHT_WINDOW_S = 1.0
 HEIGHT_UNSTABLE_M = 0.03
+HEIGHT_NOT_STABLE = "height estimate not stable"  # the autopilot's estimate reason then
 
 
 def arming_refusal(
-    estimate_ok: bool,
-    estimate_reason: str,
-    on_ground: bool,
-    force: bool,
-    height_span_m: float = 0.0,
+    estimate_ok: bool, estimate_reason: str, on_ground: bool, force: bool
 ) -> str | None:
     """The refusal text, or None to arm. `estimate_reason`: the estimator's own words for
     why it is not healthy ("waiting for a GPS 3D fix"); `force`: PX4's 21196 magic (skips
-    every check, as PX4's force-arm does); `height_span_m`: the estimate's height span over
-    the last second (HeightSettle), PX4's "height estimate not stable" check."""
+    every check, as PX4's force-arm does)."""
     if force:
         return None
     if not estimate_ok:
@@ -42,15 +39,14 @@ def arming_refusal(
         return f"{PREFLIGHT_FAIL}estimator: {why}"
     if not on_ground:
         return f"{ARMING_DENIED}not landed"
-    if height_span_m > HEIGHT_UNSTABLE_M:
-        return f"{PREFLIGHT_FAIL}height estimate not stable"
     return None
 
 
 class HeightSettle:
     """The span (max - min, m) of the estimate's height over the last HEIGHT_WINDOW_S, fed on
-    the control ticks while disarmed (kept at 20 Hz: a crossing of a low-pass cannot fool
-    it, and 20 samples cost nothing); a pause in the ticks (> 0.1 s) restarts it."""
+    the control ticks while disarmed, so arming waits for a full second of settled height.
+    Kept at 20 Hz: a crossing of a low-pass cannot fool a span, and 20 samples cost nothing.
+    A pause in the ticks (> 0.1 s) restarts it."""
 
     SAMPLE_S = 0.05
 
@@ -70,6 +66,15 @@ class HeightSettle:
             q.popleft()
 
     @property
+    def settled(self) -> bool:
+        return self.span_m <= HEIGHT_UNSTABLE_M
+
+    @property
     def span_m(self) -> float:
-        zs = [z for _, z in self._samples]
-        return max(zs) - min(zs) if zs else 0.0
+        """inf until the samples cover the whole window: just after boot the estimate sits
+        at its first fix for a moment before it starts to settle (the demo armed at 0.18 s)."""
+        q = self._samples
+        if not q or q[-1][0] - q[0][0] < HEIGHT_WINDOW_S - 1.5 * self.SAMPLE_S:
+            return math.inf
+        zs = [z for _, z in q]
+        return max(zs) - min(zs)

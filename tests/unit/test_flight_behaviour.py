@@ -8,6 +8,7 @@ import pytest
 
 from autopilot.control.params import load_params as load_control
 from autopilot.flight.logic import LANDED_ON_GROUND, FlightLogic
+from autopilot.flight.preflight import HeightSettle
 from autopilot.mavlink.params_server import ParamStore
 from autopilot.params import FlightParams, load_params
 from autopilot.types import VehicleState
@@ -138,25 +139,26 @@ def test_tilt_zero_in_a_gains_file_is_a_config_error(tmp_path) -> None:
         load_control(f)
 
 
-def test_arming_waits_for_a_settled_height_estimate() -> None:
-    # PX4's "Preflight Fail: height estimate not stable": home is the estimate at arming, so an
-    # estimate still converging (here 0.2 m over 1 s after a reset to the first GPS fix, as in
-    # the demo) is refused until it has settled; the ground then reads 0 above home.
-    fl = _logic()
-    t, z = 0.0, 0.0
-    while t < 1.0:
-        fl.update(t, VehicleState(position_m=(0.0, 0.0, z)), 0.0)
-        z -= 0.2 * DT  # settling at 0.2 m/s
+def test_height_settle_says_when_home_may_be_taken() -> None:
+    # PX4's "Preflight Fail: height estimate not stable" (the autopilot's estimate_ok): home is
+    # the estimate at arming, so an estimate still converging is not ready. Boot: at its first
+    # fix for 0.2 s (the demo armed there, home 0.2 m above the ground), then settling at
+    # 0.2 m/s for 1 s, then settled: ready once a full second holds < 3 cm of it.
+    hs = HeightSettle()
+    t, z, ready_at = 0.0, 0.0, None
+    while t < 4.0:
+        hs.update(t, z)
+        if t < 1.2 and (t < 0.2 or t > 0.3):  # before the drift has 3 cm, a window is not full
+            assert not hs.settled, t
+        if hs.settled and ready_at is None:
+            ready_at = t
+        if 0.2 <= t < 1.2:
+            z -= 0.2 * DT
         t += DT
-    ok, why = fl.arm(True)
-    assert not ok and why == "Preflight Fail: height estimate not stable"
-    while not fl.armed and t < 5.0:  # settled at z: arms once the 1 s window holds only that
-        fl.update(t, VehicleState(position_m=(0.0, 0.0, z)), 0.0)
-        fl.arm(True)
-        t += DT
-    assert fl.armed and 1.7 < t < 2.1  # the window: 3 cm of the drift at most
-    # at rest with the estimate's usual wander (1 cm/s: 1 cm over the window): arms at once
-    fl2 = _logic()
+    assert ready_at is not None and 1.9 < ready_at < 2.2
+    # at rest with the estimate's usual wander (1 cm/s: 1 cm over the window): ready after 1 s
+    hs2 = HeightSettle()
     for k in range(200):
-        fl2.update(k * DT, VehicleState(position_m=(0.0, 0.0, 0.01 * k * DT)), 0.0)
-    assert fl2.arm(True)[0]
+        hs2.update(k * DT, 0.01 * k * DT)
+        if k * DT < 0.9 or k * DT >= 1.0:  # the window fills at 20 Hz samples
+            assert hs2.settled == (k * DT >= 1.0), k
