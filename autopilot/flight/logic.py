@@ -60,6 +60,9 @@ VZ_RATE_TAU_S = 0.05  # low-pass of d(vz)/dt: 1 cm/s quantisation (truth) -> 0.2
 # 30 ms of touchdown. The margin: the light wind's 0.2 + 0.2 m/s^2 gusts, a few % of mass
 # error (0.3 m/s^2) and the low-passed 1 cm/s quantisation of truth (0.2 m/s^2), with room.
 IMPACT_MARGIN_MPS2 = 1.5
+# Taking off: within this of home's height (and still) the vehicle is still on the ground: the
+# estimate's vertical wander at rest is ~1-2 cm.
+TAKEOFF_CLEAR_M = 0.05
 
 
 @dataclass
@@ -429,7 +432,7 @@ class FlightLogic:
             ref = self._ref
         if self.landed_state == LANDED_TAKEOFF and state.position_m[2] > self.params.ground_alt_m:
             self.landed_state = LANDED_IN_AIR
-        reset = self._was_idle
+        reset = self._was_idle or self._still_on_ground(state)
         self._was_idle = False
         self._ref = ref
         return self._out(True, ref, reset)
@@ -522,6 +525,19 @@ class FlightLogic:
             return TOUCHDOWN_MAYBE if held >= GROUND_CONTACT_S or impact else TOUCHDOWN_NONE
         self._land_since = None
         return TOUCHDOWN_NONE
+
+    def _still_on_ground(self, s: VehicleState) -> bool:
+        """Taking off but not off the ground yet (within TAKEOFF_CLEAR_M of home's height,
+        still): the controller is reset every tick, as PX4 resets its rate integrators while
+        landed. The ground pins the vehicle while the thrust builds (0.75 s in `gs demo`,
+        the paper's D_t pushing down), and meanwhile the observers and auxiliary states read
+        the missing response as a disturbance and wound the moments into their limit."""
+        if self.landed_state != LANDED_TAKEOFF:
+            return False
+        v = s.velocity_mps
+        speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+        low = s.position_m[2] < self._ground_z + TAKEOFF_CLEAR_M
+        return low and speed < self.params.land_detect_speed_mps
 
     def _vz_rate_mps2(self, t_s: float, vz_mps: float) -> float:
         """Low-passed d(vz)/dt of the estimate (m/s^2), restarted after a pause in the ticks."""

@@ -252,3 +252,16 @@ def test_takeoff_in_the_air_never_descends() -> None:
     assert any("Already higher" in e.text for e in fl.events)
     _fly(fl, t, t + 10.0)
     assert fl._ref.position_m[2] == pytest.approx(3.0, abs=1e-6)
+
+
+def test_controller_held_reset_until_the_takeoff_leaves_the_ground() -> None:
+    # PX4 resets its rate integrators while landed: the ground pins the vehicle while the
+    # thrust builds, and a controller left running winds its moments up against it (8 N m
+    # for 0.3 s in gs demo). Reset every tick while within TAKEOFF_CLEAR_M of home and still.
+    fl = _logic()
+    fl.update(0.0, VehicleState(), 0.0)
+    assert fl.arm(True)[0] and fl.takeoff(2.0)[0]
+    outs = [fl.update(0.01 * k, VehicleState(), 7.0) for k in range(1, 50)]
+    assert all(o.motors_on and o.reset_controller for o in outs)
+    up = VehicleState(position_m=(0, 0, 0.1), velocity_mps=(0, 0, 0.3))
+    assert not fl.update(0.5, up, 8.5).reset_controller
