@@ -246,38 +246,47 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    from experiments.tuning import BOUNDS
+
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4))
+    b = BOUNDS
     metrics = (
-        (
-            "rms_position_error_m",
-            f"RMS position error [5, {min(cfg.duration_s, 20.0):g}] s [m]",
-            True,
-        ),
-        ("max_tilt_deg", "max tilt [deg]", False),
-        ("thrust_saturated_fraction", "thrust saturated (fraction of periods)", False),
-    )
-    for ax, (key, label, log) in zip(axes, metrics, strict=True):
+        # key, title, scale, log axis, the tuning's admissibility bound (scaled) or None
+        ("rms_position_error_m", f"RMS position error [5, {cfg.duration_s:g}] s [cm]", 100.0,
+         True, None),
+        ("max_tilt_deg", "max tilt [deg]", 1.0, False, b.max_tilt_deg),
+        ("thrust_saturated_fraction", "thrust saturated [% of periods]", 100.0, False,
+         100.0 * b.max_thrust_saturated_fraction),
+        ("altitude_loss_m", "altitude loss below the reference [m]", 1.0, False,
+         b.max_altitude_loss_m),
+    )  # fmt: skip
+    ticks = []
+    for c in cfg.controllers:
+        rows = [r for t, r in zip(tasks, results, strict=True) if t["controller"] == c and r]
+        div = sum(1 for r in rows if r["diverged"])
+        ticks.append(f"{c}\n{div}/{len(rows)} diverged")
+    for ax, (key, label, scale, log, bound) in zip(axes, metrics, strict=True):
         data = []
         for c in cfg.controllers:
             v = [
-                r[key]
+                scale * r[key]
                 for t, r in zip(tasks, results, strict=True)
                 if t["controller"] == c and r is not None and r[key] is not None
             ]
             data.append([x for x in v if math.isfinite(x)] or [math.nan])
-        ax.boxplot(data, whis=(0, 100) if key != "rms_position_error_m" else 1.5)
-        ax.set_xticks(range(1, len(cfg.controllers) + 1), cfg.controllers)
+        # whiskers at min and max for every panel: no run is hidden as an "outlier"
+        ax.boxplot(data, whis=(0, 100))
+        ax.set_xticks(range(1, len(cfg.controllers) + 1), ticks, fontsize=8)
         ax.set_title(label, fontsize=10)
         if log:
             ax.set_yscale("log")
-            ax.axhline(1.0, color="r", ls=":", lw=1, label="diverged above 1 m (any t > 5 s)")
-            ax.legend(fontsize=8, loc="lower left")
-        if key == "max_tilt_deg":
-            ax.axhline(45.0, color="r", ls=":", lw=1)
-        ax.grid(alpha=0.3)
+        if bound is not None:
+            ax.axhline(bound, color="r", ls=":", lw=1, label=f"tuning bound {bound:g}")
+            ax.legend(fontsize=8, loc="upper left")
+        ax.grid(alpha=0.3, which="both" if log else "major")
     fig.suptitle(
         f"{cfg.n} random scenarios per controller (seed {cfg.seed}, {cfg.rate_hz:g} Hz, "
-        "true state)",
+        f"{cfg.duration_s:g} s, true state); boxes: quartiles and median, whiskers: min and max",
         fontsize=11,
     )
     fig.tight_layout()

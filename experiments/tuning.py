@@ -114,16 +114,20 @@ def _ft(base: ControlParams, c: dict[str, float]) -> ControlParams:
     return dataclasses.replace(base, ft=g)
 
 
-def pid_axes(w: float, i_max: float) -> PIDAxes:
-    """Triple closed-loop pole at -w: kd = 3 w, kp = 3 w^2, ki = w^3."""
-    return PIDAxes(kp=(3 * w * w,) * 3, ki=(w**3,) * 3, kd=(3 * w,) * 3, i_max=(i_max,) * 3)
+def pid_axes(w: float, i_max: float, a: float = 1.0) -> PIDAxes:
+    """Closed-loop poles (s + w)^2 (s + a w) of a double integrator under PID:
+    kd = (2 + a) w, kp = (1 + 2 a) w^2, ki = a w^3; a = 1 is the triple pole at -w."""
+    return PIDAxes(
+        kp=((1 + 2 * a) * w * w,) * 3, ki=(a * w**3,) * 3, kd=((2 + a) * w,) * 3,
+        i_max=(i_max,) * 3,
+    )  # fmt: skip
 
 
 def _pid(base: ControlParams, c: dict[str, float]) -> ControlParams:
     g = dataclasses.replace(
         base.pid,
-        position=pid_axes(c["w_pos"], c["i_max_pos"]),
-        attitude=pid_axes(c["w_att"], c["i_max_att"]),
+        position=pid_axes(c["w_pos"], c["i_max_pos"], c.get("a_pos", 1.0)),
+        attitude=pid_axes(c["w_att"], c["i_max_att"], c.get("a_att", 1.0)),
     )
     return dataclasses.replace(base, pid=g)
 
@@ -167,12 +171,25 @@ SPACES: dict[str, Space] = {
     ),
     "pid": Space(
         {
-            "w_pos": (1.0, 8.0),
+            # a slow position loop is the only way a linear law keeps the 2 m start of the
+            # training set under 45 deg (measured: w_pos 1.5 admissible, 2.0 at 45.7 deg)
+            "w_pos": (0.7, 5.0),
             "w_att": (5.0, 40.0),
             "i_max_pos": (0.5, 5.0),
             "i_max_att": (5.0, 40.0),
+            # the integrator's pole relative to w: disturbance rejection without a faster
+            # proportional loop (the FT gets it from its observers; a = 1: triple pole)
+            "a_pos": (0.25, 8.0),
+            "a_att": (0.25, 8.0),
         },
-        {"w_pos": 5.0, "w_att": 15.0, "i_max_pos": 2.0, "i_max_att": 20.0},
+        {
+            "w_pos": 5.0,
+            "w_att": 15.0,
+            "i_max_pos": 2.0,
+            "i_max_att": 20.0,
+            "a_pos": 1.0,
+            "a_att": 1.0,
+        },
         _pid,
     ),
     "smc": Space(
@@ -302,7 +319,7 @@ def best_of(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
 def tune(
     client,
     controllers: tuple[str, ...] = ("ft", "pid", "smc"),
-    budget: int = 8,
+    budget: int = 40,
     seed: int = 0,
     scenarios: tuple[str, ...] = TRAIN,
     params_path: str | None = None,
@@ -362,7 +379,7 @@ def tuned_params(base: ControlParams, best: dict[str, dict[str, float]]) -> Cont
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=8, help="candidates per controller")
+    ap.add_argument("--budget", type=int, default=40, help="candidates per controller")
     ap.add_argument("--duration", type=float, default=12.0, help="s per run (RMS over [5, T])")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--controllers", default="ft,pid,smc")

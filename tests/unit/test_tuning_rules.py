@@ -58,3 +58,18 @@ def test_tuned_ft_goes_to_its_own_table_and_controller():
     c = make_controller("ft_tuned", params=p)
     assert c.name == "ft_tuned" and c.params.ft == p.ft_tuned
     assert tuning.fair_params(p).limits.tilt_max_deg == tuning.TILT_LIMIT_DEG == 45.0
+
+
+@pytest.mark.parametrize("a", [0.25, 1.0, 4.0])
+def test_pid_gains_place_the_closed_loop_poles_the_search_names(a):
+    """kd, kp, ki of pid_axes(w, ., a) are s^3 + kd s^2 + kp s + ki = (s + w)^2 (s + a w): the
+    double integrator under PID has its poles where the search space says (a = 1: triple)."""
+    import numpy as np
+
+    w = 1.7
+    g = tuning.pid_axes(w, 2.0, a)
+    poles = np.sort_complex(np.roots([1.0, g.kd[0], g.kp[0], g.ki[0]]))
+    want = np.sort_complex(np.array([-w, -w, -a * w], dtype=complex))
+    assert np.allclose(poles, want, atol=1e-4 * w)  # a double root: sqrt(eps)-accurate
+    # the box reaches the slow position loops that keep the 2 m start under 45 deg
+    assert tuning.SPACES["pid"].box["w_pos"][0] <= 1.5
