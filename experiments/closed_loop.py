@@ -221,6 +221,7 @@ def run_scenario(
             "plant_mass_kg": veh.mass_kg,
             "thrust_max_n": veh.thrust_max_n,
             "moment_max": veh.moment_max,
+            "tilt_max_deg": base.limits.tilt_max_deg,  # the commanded-tilt limit flown
             "trajectory": traj_name,
             "rate_hz": rate_hz,
             "seed": seed,

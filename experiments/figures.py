@@ -58,9 +58,13 @@ def tracking(runs: Mapping[str, RunResult], out: Path) -> Path:
 
 
 def attitude(runs: Mapping[str, RunResult], out: Path) -> Path:
-    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    """Roll, pitch, yaw and the tilt (angle of the thrust axis from vertical, what the tilt
+    limit and the tuning's bound are on) with the limit the runs flew with."""
+    from experiments.metrics import tilt_rad
+
+    fig, axs = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     names = ("phi", "theta", "psi")
-    for i, ax in enumerate(axs):
+    for i, ax in enumerate(axs[:3]):
         for name, r in runs.items():
             ax.plot(r.t_s, np.degrees(r.euler_rad[:, i]), color=_c(name), lw=1.0, label=_l(name))
         if "ft" in runs:
@@ -70,8 +74,17 @@ def attitude(runs: Mapping[str, RunResult], out: Path) -> Path:
                 ax.plot(r.t_s, np.degrees(r.internals[key]), "k:", lw=1.0, label="ft desired")
         ax.set_ylabel(f"{names[i]} [deg]")
         ax.grid(alpha=0.3)
+    for name, r in runs.items():
+        axs[3].plot(r.t_s, np.degrees(tilt_rad(r.euler_rad)), color=_c(name), lw=1.0)
+    lims = {r.meta.get("tilt_max_deg") for r in runs.values()} - {None}
+    for lim in sorted(lims):
+        if lim < 90.0:  # 90 deg = no limit
+            axs[3].axhline(lim, color="r", ls=":", lw=1.0, label=f"tilt limit {lim:g} deg")
+            axs[3].legend(loc="upper right", fontsize=8)
+    axs[3].set_ylabel("tilt [deg]")
+    axs[3].grid(alpha=0.3)
     axs[0].legend(loc="upper right", fontsize=8)
-    axs[0].set_title("Attitude (Euler ZYX, ENU/FLU)")
+    axs[0].set_title("Attitude (Euler ZYX, ENU/FLU) and tilt")
     axs[-1].set_xlabel("t [s]")
     return _save(fig, out, "attitude.png")
 
@@ -95,7 +108,9 @@ def inputs(
     r: RunResult, out: Path, name: str, thrust_max_n: float = 9.0, moment_max: float = 8.0
 ) -> Path:
     fig, axs = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
-    labels = ("u1 thrust [N]", "u2", "u3", "u4")
+    # torque = (l u2, l u3, u4) (the paper's L = diag(l, l, 1)): u2, u3 in N, u4 in N m
+    labels = ("u1 thrust [N]", "u2 [N] (roll torque l u2)", "u3 [N] (pitch torque l u3)",
+              "u4 [N m] (yaw torque)")  # fmt: skip
     for i, ax in enumerate(axs):
         ax.plot(r.t_s, r.u_commanded[:, i], color="tab:red", lw=0.8, alpha=0.7, label="commanded")
         ax.plot(r.t_s, r.u_applied[:, i], color=_c(name), lw=1.2, label="applied")
@@ -110,6 +125,7 @@ def inputs(
         ax.set_ylabel(labels[i])
         ax.grid(alpha=0.3)
     axs[0].legend(loc="upper right", fontsize=8)
+    axs[1].legend(loc="upper right", fontsize=8)
     axs[0].set_title(
         f"Control inputs, {_l(name)} (commanded beyond the axes is clipped in the plot)"
     )
