@@ -1,7 +1,7 @@
 """One set of tuning rules for the three controllers, trained on some scenarios, reported on
 others:
 
-    python -m experiments.tuning --budget 24 --out results/tuning [--scheduler tcp://h:8786]
+    python -m experiments.tuning --budget 25 --out results/tuning [--scheduler tcp://h:8786]
 
 The rules, the same for FT (its gains, not the paper's structure), PID and SMC:
 - search: `budget` candidates per controller, the incumbent (the paper's FT table, the former
@@ -14,7 +14,8 @@ The rules, the same for FT (its gains, not the paper's structure), PID and SMC:
   saturated <= 10 % of periods, altitude loss (the most the vehicle falls below its reference
   height, beyond the gap it started with) <= 0.5 m, moment activity <= 5x the paper-gain
   FT's on the same scenario (no winning by bang-bang or chattering).
-- objective: the mean over the training scenarios of the RMS position error over [5, 20] s.
+- objective: the mean over the training scenarios of the RMS position error over [5, T] s
+  (T = --duration, 12 s).
 Training set TRAIN, held-out set HELDOUT (other disturbances, a heavier vehicle on raised
 limits, 40 % more inertia, other references); the held-out runs use nothing the search saw.
 """
@@ -319,7 +320,7 @@ def best_of(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
 def tune(
     client,
     controllers: tuple[str, ...] = ("ft", "pid", "smc"),
-    budget: int = 40,
+    budget: int = 25,
     seed: int = 0,
     scenarios: tuple[str, ...] = TRAIN,
     params_path: str | None = None,
@@ -379,7 +380,7 @@ def tuned_params(base: ControlParams, best: dict[str, dict[str, float]]) -> Cont
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=40, help="candidates per controller")
+    ap.add_argument("--budget", type=int, default=25, help="candidates per controller")
     ap.add_argument("--duration", type=float, default=12.0, help="s per run (RMS over [5, T])")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--controllers", default="ft,pid,smc")

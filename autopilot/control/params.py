@@ -118,22 +118,22 @@ class FiniteTimeGains:
 
 
 def _ft_tuned() -> FiniteTimeGains:
-    # tuned by experiments/tuning.py (budget 5) on paper, train_gust_circle, train_heavier_hover
+    # tuned by experiments/tuning.py (budget 25) on paper, train_gust_circle, train_heavier_hover
     return FiniteTimeGains(
-        c1=(5.4285, 5.4285, 5.4285),
-        c2=(5.4285, 5.4285, 5.4285),
-        k1=(2.13146, 3.19719, 1.38545),
-        k2=(4.26292, 3.19719, 4.26292),
-        p1=(5.4285, 5.4285, 5.4285),
-        p2=(5.4285, 5.4285, 5.4285),
-        m1=(22.4997, 22.4997, 22.4997),
-        m2=(33.7496, 33.7496, 33.7496),
-        L1=(5.28254, 5.28254, 5.28254),
-        L2=(24.6165, 24.6165, 24.6165),
-        fa1=(1.24231, 1.24231, 1.24231),
-        fa2=(1.24231, 1.24231, 1.24231),
-        fb1=(1.24231, 1.24231, 1.24231),
-        fb2=(1.24231, 1.24231, 1.24231),
+        c1=(2.53397, 2.53397, 2.53397),
+        c2=(2.53397, 2.53397, 2.53397),
+        k1=(2.12945, 3.19417, 1.38414),
+        k2=(4.2589, 3.19417, 4.2589),
+        p1=(2.53397, 2.53397, 2.53397),
+        p2=(2.53397, 2.53397, 2.53397),
+        m1=(10.0, 10.0, 10.0),
+        m2=(15.0, 15.0, 15.0),
+        L1=(14.3016, 14.3016, 14.3016),
+        L2=(19.8465, 19.8465, 19.8465),
+        fa1=(0.637608, 0.637608, 0.637608),
+        fa2=(0.637608, 0.637608, 0.637608),
+        fb1=(0.637608, 0.637608, 0.637608),
+        fb2=(0.637608, 0.637608, 0.637608),
     )
 
 
@@ -148,13 +148,23 @@ class PIDAxes:
 
 
 def _pid_pos() -> PIDAxes:
-    # tuned (experiments/tune_baselines.py): triple closed-loop pole at -5 rad/s
-    return PIDAxes(kp=(75.0,) * 3, ki=(125.0,) * 3, kd=(15.0,) * 3, i_max=(2.0,) * 3)
+    # tuned by experiments/tuning.py (budget 25): poles (s + w)^2 (s + a w), w 0.884, a 7.40
+    return PIDAxes(
+        kp=(12.3303, 12.3303, 12.3303),
+        ki=(5.10267, 5.10267, 5.10267),
+        kd=(8.30259, 8.30259, 8.30259),
+        i_max=(1.43432, 1.43432, 1.43432),
+    )
 
 
 def _pid_att() -> PIDAxes:
-    # tuned: triple pole at -15 rad/s
-    return PIDAxes(kp=(675.0,) * 3, ki=(3375.0,) * 3, kd=(45.0,) * 3, i_max=(20.0,) * 3)
+    # tuned (budget 25): w 8.72 rad/s, a 1.04
+    return PIDAxes(
+        kp=(234.422, 234.422, 234.422),
+        ki=(690.548, 690.548, 690.548),
+        kd=(26.5217, 26.5217, 26.5217),
+        i_max=(6.93957, 6.93957, 6.93957),
+    )
 
 
 @dataclass(frozen=True)
@@ -182,20 +192,20 @@ class SMCAxes:
 
 
 def _smc_pos() -> SMCAxes:
-    # tuned by experiments/tuning.py (budget 5) on paper, train_gust_circle, train_heavier_hover
+    # tuned by experiments/tuning.py (budget 25) on paper, train_gust_circle, train_heavier_hover
     return SMCAxes(
-        lam=(2.31429, 2.31429, 2.31429),
-        k_lin=(1.05942, 1.05942, 1.05942),
-        k_sw=(2.23896, 2.23896, 2.23896),
-        phi=(0.0704336, 0.0704336, 0.0704336),
+        lam=(0.713042, 0.713042, 0.713042),
+        k_lin=(1.3406, 1.3406, 1.3406),
+        k_sw=(1.18187, 1.18187, 1.18187),
+        phi=(0.0185278, 0.0185278, 0.0185278),
     )
 
 
 def _smc_att() -> SMCAxes:
-    # tuned by experiments/tuning.py (budget 5) on paper, train_gust_circle, train_heavier_hover
+    # tuned by experiments/tuning.py (budget 25) on paper, train_gust_circle, train_heavier_hover
     return SMCAxes(
-        lam=(26.0381, 26.0381, 26.0381),
-        k_lin=(10.532, 10.532, 10.532),
+        lam=(56.717, 56.717, 56.717),
+        k_lin=(13.9155, 13.9155, 13.9155),
         k_sw=(5, 5, 5),
         phi=(0.2, 0.2, 0.2),
     )

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from autopilot.control import make_controller
-from autopilot.control.params import SMCAxes
+from autopilot.control.params import ControlParams, PIDAxes, SMCAxes
 from autopilot.control.smc import smc_accel
 from autopilot.trajectory import make_trajectory
 from experiments.closed_loop import run_closed_loop
@@ -15,7 +17,14 @@ from simplant.plant import Plant
 
 
 def test_pid_integrators_hold_while_saturated_and_stay_clamped():
-    c = make_controller("pid")
+    # the former high-gain PID (triple poles at -5 and -15 rad/s): its transient saturates the
+    # thrust for most of the first second, which the anti-windup must handle (the tuned,
+    # slower [pid] of gains.toml saturates 17 % of it)
+    base = ControlParams()
+    pos = PIDAxes(kp=(75.0,) * 3, ki=(125.0,) * 3, kd=(15.0,) * 3, i_max=(2.0,) * 3)
+    att = PIDAxes(kp=(675.0,) * 3, ki=(3375.0,) * 3, kd=(45.0,) * 3, i_max=(20.0,) * 3)
+    pid = dataclasses.replace(base.pid, position=pos, attitude=att)
+    c = make_controller("pid", params=dataclasses.replace(base, pid=pid))
     plant = Plant(None, load_scenario("paper"), seed=0)
     r = run_closed_loop(c, plant, make_trajectory("paper"), 5.0, 0.001)
     ipos = r.internals["i_pos"]
