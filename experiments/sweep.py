@@ -257,7 +257,8 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
         ("max_tilt_deg", "max tilt [deg]", 1.0, False, b.max_tilt_deg),
         ("thrust_saturated_fraction", "thrust saturated [% of periods]", 100.0, False,
          100.0 * b.max_thrust_saturated_fraction),
-        ("altitude_loss_m", "altitude loss below the reference [m]", 1.0, False,
+        # symlog: the runs that fall away (metres) beside the bounded ones (centimetres)
+        ("altitude_loss_m", "altitude loss below the reference [m] (symlog)", 1.0, "symlog",
          b.max_altitude_loss_m),
     )  # fmt: skip
     ticks = []
@@ -278,7 +279,10 @@ def boxplots(cfg: SweepConfig, tasks: list[dict], results: list, path: Path) -> 
         ax.boxplot(data, whis=(0, 100))
         ax.set_xticks(range(1, len(cfg.controllers) + 1), ticks, fontsize=8)
         ax.set_title(label, fontsize=10)
-        if log:
+        if log == "symlog":
+            ax.set_yscale("symlog", linthresh=0.1)
+            ax.set_ylim(bottom=0.0)
+        elif log:
             ax.set_yscale("log")
         if bound is not None:
             ax.axhline(bound, color="r", ls=":", lw=1, label=f"tuning bound {bound:g}")
