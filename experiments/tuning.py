@@ -1,7 +1,7 @@
 """One set of tuning rules for the three controllers, trained on some scenarios, reported on
 others:
 
-    python -m experiments.tuning --budget 24 --out results/tuning [--scheduler tcp://h:8786]
+    python -m experiments.tuning --budget 25 --out results/tuning [--scheduler tcp://h:8786]
 
 The rules, the same for FT (its gains, not the paper's structure), PID and SMC:
 - search: `budget` candidates per controller, the incumbent (the paper's FT table, the former
@@ -14,7 +14,8 @@ The rules, the same for FT (its gains, not the paper's structure), PID and SMC:
   saturated <= 10 % of periods, altitude loss (the most the vehicle falls below its reference
   height, beyond the gap it started with) <= 0.5 m, moment activity <= 5x the paper-gain
   FT's on the same scenario (no winning by bang-bang or chattering).
-- objective: the mean over the training scenarios of the RMS position error over [5, 20] s.
+- objective: the mean over the training scenarios of the RMS position error over [5, T] s
+  (T = --duration, 12 s).
 Training set TRAIN, held-out set HELDOUT (other disturbances, a heavier vehicle on raised
 limits, 40 % more inertia, other references); the held-out runs use nothing the search saw.
 """
@@ -114,16 +115,20 @@ def _ft(base: ControlParams, c: dict[str, float]) -> ControlParams:
     return dataclasses.replace(base, ft=g)
 
 
-def pid_axes(w: float, i_max: float) -> PIDAxes:
-    """Triple closed-loop pole at -w: kd = 3 w, kp = 3 w^2, ki = w^3."""
-    return PIDAxes(kp=(3 * w * w,) * 3, ki=(w**3,) * 3, kd=(3 * w,) * 3, i_max=(i_max,) * 3)
+def pid_axes(w: float, i_max: float, a: float = 1.0) -> PIDAxes:
+    """Closed-loop poles (s + w)^2 (s + a w) of a double integrator under PID:
+    kd = (2 + a) w, kp = (1 + 2 a) w^2, ki = a w^3; a = 1 is the triple pole at -w."""
+    return PIDAxes(
+        kp=((1 + 2 * a) * w * w,) * 3, ki=(a * w**3,) * 3, kd=((2 + a) * w,) * 3,
+        i_max=(i_max,) * 3,
+    )  # fmt: skip
 
 
 def _pid(base: ControlParams, c: dict[str, float]) -> ControlParams:
     g = dataclasses.replace(
         base.pid,
-        position=pid_axes(c["w_pos"], c["i_max_pos"]),
-        attitude=pid_axes(c["w_att"], c["i_max_att"]),
+        position=pid_axes(c["w_pos"], c["i_max_pos"], c.get("a_pos", 1.0)),
+        attitude=pid_axes(c["w_att"], c["i_max_att"], c.get("a_att", 1.0)),
     )
     return dataclasses.replace(base, pid=g)
 
@@ -167,12 +172,25 @@ SPACES: dict[str, Space] = {
     ),
     "pid": Space(
         {
-            "w_pos": (1.0, 8.0),
+            # a slow position loop is the only way a linear law keeps the 2 m start of the
+            # training set under 45 deg (measured: w_pos 1.5 admissible, 2.0 at 45.7 deg)
+            "w_pos": (0.7, 5.0),
             "w_att": (5.0, 40.0),
             "i_max_pos": (0.5, 5.0),
             "i_max_att": (5.0, 40.0),
+            # the integrator's pole relative to w: disturbance rejection without a faster
+            # proportional loop (the FT gets it from its observers; a = 1: triple pole)
+            "a_pos": (0.25, 8.0),
+            "a_att": (0.25, 8.0),
         },
-        {"w_pos": 5.0, "w_att": 15.0, "i_max_pos": 2.0, "i_max_att": 20.0},
+        {
+            "w_pos": 5.0,
+            "w_att": 15.0,
+            "i_max_pos": 2.0,
+            "i_max_att": 20.0,
+            "a_pos": 1.0,
+            "a_att": 1.0,
+        },
         _pid,
     ),
     "smc": Space(
@@ -302,7 +320,7 @@ def best_of(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
 def tune(
     client,
     controllers: tuple[str, ...] = ("ft", "pid", "smc"),
-    budget: int = 8,
+    budget: int = 25,
     seed: int = 0,
     scenarios: tuple[str, ...] = TRAIN,
     params_path: str | None = None,
@@ -362,7 +380,7 @@ def tuned_params(base: ControlParams, best: dict[str, dict[str, float]]) -> Cont
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=8, help="candidates per controller")
+    ap.add_argument("--budget", type=int, default=25, help="candidates per controller")
     ap.add_argument("--duration", type=float, default=12.0, help="s per run (RMS over [5, T])")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--controllers", default="ft,pid,smc")
