@@ -91,6 +91,21 @@ def test_demo_writes_a_complete_run_folder(tmp_path) -> None:
     # the paper trajectory's nominal 20 s; tracked under the paper's disturbances
     assert segs["paper"]["duration_s"] == pytest.approx(20.0, abs=0.5)
     assert segs["paper"]["rms_norm_m"] < 0.15 and segs["circle"]["rms_norm_m"] < 0.15
+    # no moment at its limit from the take-off's spool-up on the ground, nor from touchdown to
+    # the disarm (issue #15): the ground neither winds the controller up nor is pushed against
+    for name in ("takeoff", "land"):
+        assert segs[name]["saturated_fraction"][1:] == [0.0, 0.0, 0.0], (name, segs[name])
+    # the landed vehicle reads 0 above home (issue #14): home is the settled estimate at
+    # arming; the estimate's vertical wander over the ~65 s flight stays within 0.1 m
+    home = last = None
+    for line in (run / "flight.telemetry.jsonl").read_text().splitlines():
+        d = json.loads(line).get("payload", {})
+        if d.get("topic") == "status" and d.get("armed") and home is None:
+            home = d["home_m"]
+        if d.get("topic") == "state":
+            last = d["estimate"]["position_m"]
+    assert home is not None and last is not None
+    assert abs(last[2] - home[2]) < 0.1, (last, home)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["exit_codes"] == {"autopilot": 0, "simplant": 0}
     assert summary["mavlink_messages"] > 1000 and summary["telemetry_samples"] > 10_000
