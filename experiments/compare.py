@@ -122,12 +122,20 @@ def quadsil_run(name: str, scenario: str, estimator: str, rate_hz: float
     return m, r
 
 
-def px4_run(name: str, out: Path, scenario: Path, instance: int, params: dict[str, str]
-            ) -> tuple[dict, RunResult]:  # fmt: skip
-    """PX4 on simplant through the same reference (experiments.compare_px4)."""
+def px4_run(name: str, out: Path, scenario: Path, instance: int, params: dict[str, str],
+            speed_factor: str = "1") -> tuple[dict, RunResult]:  # fmt: skip
+    """PX4 on simplant through the same reference (experiments.compare_px4).
+
+    PX4's reference comes from outside (offboard setpoints, answered to its own
+    LOCAL_POSITION_NED), so a client delayed by a busy machine hands it a setpoint that is
+    old by that delay times the speed factor. Paced at 1x (PX4 SITL's default) the age is the
+    client's wall latency, as for a companion computer; unpaced on a loaded machine it was
+    not: px4_tuned in calm air, 13.7 cm RMS at 1x, 14.4 cm unpaced at load ~3, 41.5 cm
+    unpaced at load ~5 (session 5). quadsil's laws compute their reference on board."""
     from experiments.compare_px4 import fly_px4_paper
 
-    r = fly_px4_paper(out / f"{name}_run", instance=instance, params=params, scenario=scenario)
+    r = fly_px4_paper(out / f"{name}_run", instance=instance, params=params, scenario=scenario,
+                      speed_factor=speed_factor)
     traj = make_trajectory("paper")
     m = tracking_metrics(SilRun(r.log, r.wall_s, r.plant_output, ""), traj, 9.0)
     m.update(autopilot="PX4 SITL (none_iris)",
@@ -182,10 +190,10 @@ def render_table(metrics: dict[str, dict]) -> str:
 
 
 def run_compare(out: Path, names: list[str], instance: int, estimator: str, rate_hz: float,
-                variant: str = "paper", px4_tuned: dict[str, str] | None = None
-                ) -> dict[str, dict]:  # fmt: skip
+                variant: str = "paper", px4_tuned: dict[str, str] | None = None,
+                px4_speed_factor: str = "1") -> dict[str, dict]:  # fmt: skip
     """Every run in `names` on VARIANTS[variant]; metrics.json, table.md and the figures
-    into `out`."""
+    into `out`. PX4 flies paced at `px4_speed_factor` (px4_run says why)."""
     from experiments import figures
     from experiments.compare_px4 import PX4_TUNED
     from groundstation.sitl_px4 import Px4Missing, find_peers
@@ -206,7 +214,8 @@ def run_compare(out: Path, names: list[str], instance: int, estimator: str, rate
                 continue
             params = {} if name == "px4" else (px4_tuned or PX4_TUNED)
             try:
-                metrics[name], runs[name] = px4_run(name, out, sc_px4, instance, params)
+                metrics[name], runs[name] = px4_run(name, out, sc_px4, instance, params,
+                                                  px4_speed_factor)
             except (RuntimeError, AssertionError) as e:  # PX4 never got to the reference
                 metrics[name] = {"skipped": f"PX4 run failed: {e}"}
                 continue
@@ -239,7 +248,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--estimator", choices=("ekf", "truth"), default="ekf",
                     help="quadsil's state: its EKF on simplant's sensors (as PX4) or truth")
     ap.add_argument("--rate", type=float, default=1000.0, help="quadsil's HIL rate, Hz")
+    ap.add_argument("--px4-speed-factor", default="1",
+                    help="PX4's lockstep pace: 1 (default: its offboard setpoints as fresh as "
+                         "a companion computer's), a number, or max")  # fmt: skip
     a = ap.parse_args(argv)
+    if a.px4_speed_factor != "max":
+        try:
+            if not float(a.px4_speed_factor) > 0:
+                raise ValueError
+        except ValueError:
+            print(f"experiments.compare: --px4-speed-factor {a.px4_speed_factor!r}: a positive "
+                  "number or max", file=sys.stderr)
+            return 2
     names = [n.strip() for n in a.only.split(",") if n.strip()]
     if a.px4_tuned and "px4_tuned" not in names:
         names.append("px4_tuned")
@@ -251,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiments.compare: --instance {a.instance}: PX4 takes 0..9", file=sys.stderr)
         return 2
     try:
-        run_compare(a.out, names, a.instance, a.estimator, a.rate, a.scenario)
+        run_compare(a.out, names, a.instance, a.estimator, a.rate, a.scenario,
+                    px4_speed_factor=a.px4_speed_factor)
     except RuntimeError as e:
         print(f"experiments.compare: {e}", file=sys.stderr)
         return 1

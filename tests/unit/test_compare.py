@@ -134,3 +134,11 @@ def test_a_table_of_runs_that_were_all_skipped_says_why_and_nothing_else():
     assert render_table({"px4": {"skipped": "PX4 SITL not found"}}) == (
         "- `px4` was not run: PX4 SITL not found\n"
     )
+
+
+def test_a_bad_px4_speed_factor_is_refused_before_anything_flies(capsys) -> None:
+    from experiments import compare
+
+    for bad in ("x", "0", "-1"):
+        assert compare.main(["--px4-speed-factor", bad, "--only", "px4"]) == 2
+        assert "--px4-speed-factor" in capsys.readouterr().err
