@@ -3,9 +3,9 @@
 import os
 
 os.environ.setdefault("MAVLINK20", "1")
-# Every link here opens with dialect="common"; without this, importing mavutil first loads
-# its default "all" dialect too (~0.25 s of CPU per process start, for nothing).
-os.environ.setdefault("MAVLINK_DIALECT", "common")
+# mavutil's default dialect stays "all" here (not "common" as in simplant and the autopilot,
+# 0.14 s more per start): with "common" loaded at import, a torn tlog that gs recorded read
+# back with a None message for a STATUSTEXT (tests/e2e/test_kill9_recordings.py, session 5).
 
 # pymavlink.mavutil imports mavexpression (log-filter expressions, which gs never evaluates),
 # and through it numpy: 0.37 s of CPU of a ~1 s start-up of every gs command. Loaded lazily,

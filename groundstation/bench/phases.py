@@ -29,9 +29,11 @@ lat_deg = 47.397742
 lon_deg = 8.545594
 alt_m = 488.0
 
-# The paper's vehicle starts in the air, falling: initial attitude from ground truth once.
+# The paper's vehicle starts in the air, falling: initial attitude from ground truth once,
+# and xi_0 (zero velocity) from the first HIL_STATE_QUATERNION, as the paper assumes both known.
 [ekf]
 initial_attitude = "truth"
+initial_position = "truth"
 """
 
 # Each phase: (plant scenario, autopilot params TOML text; {ekf} = the EKF parameter file).

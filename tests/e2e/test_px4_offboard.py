@@ -41,7 +41,11 @@ def reference_ned(t: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple
 def offboard(tmp_path_factory):
     peers = require_px4()
     log_dir = tmp_path_factory.mktemp("px4_offboard")
-    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, speed_factor="max", seed=2,
+    # Paced at 1x: the setpoints come from this wall-clock client, and unpaced on a busy
+    # machine they aged by its delay times the speed factor (max error 1.44 m at load 5 in
+    # session 5, 0.72 m RMS with two workers in session 4); at 1x the age is the client's
+    # latency, as for a companion computer (make compare flies PX4 so too).
+    cfg = Px4SitlConfig(instance=INSTANCE, log_dir=log_dir, peers=peers, speed_factor="1", seed=2,
                         params={"MIS_TAKEOFF_ALT": str(Z0_M)})  # fmt: skip
     with Px4Sitl(cfg) as sitl:
         sitl.wait_ready(60.0)

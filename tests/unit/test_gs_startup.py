@@ -13,21 +13,20 @@ import sys
 PROBE = (
     "import sys, groundstation.cli\n"
     "from pymavlink import mavutil\n"
-    "heavy = [m for m in ('numpy', 'pymavlink.dialects.v20.all', 'pymavlink.dialects.v10.all',"
+    "heavy = [m for m in ('numpy', 'pymavlink.dialects.v10.all',"
     " 'matplotlib', 'zenoh') if type(sys.modules.get(m)).__name__ == 'module']\n"  # not lazy
     "print(','.join(heavy))\n"
     "print(mavutil.mavlink.__name__)\n"
 )
 
 
-def test_the_cli_imports_neither_numpy_nor_the_all_dialect() -> None:
+def test_the_cli_imports_neither_numpy_nor_the_mavlink1_all_dialect() -> None:
     env = {k: v for k, v in os.environ.items() if k != "MAVLINK_DIALECT"}
     r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
                        timeout=60, env=env)  # fmt: skip
     assert r.returncode == 0, r.stderr
-    heavy, dialect = r.stdout.splitlines()
+    heavy, _dialect = r.stdout.splitlines()
     assert heavy == "", f"gs start-up imports {heavy}"
-    assert dialect == "pymavlink.dialects.v20.common"
 
 
 def test_the_lazy_mavexpression_still_works() -> None:
