@@ -112,3 +112,20 @@ def test_a_snapshot_function_is_called_only_when_a_stream_is_due() -> None:
         assert calls == [1, 1]
     finally:
         link.close()
+
+
+def test_prearm_bit_waits_for_the_settled_height_as_arming_does() -> None:
+    """MAVSDK's is_armable reads SYS_STATUS's PREARM_CHECK bit: it must not say armable while
+    arming would still be refused ("height estimate not stable")."""
+    import dataclasses
+
+    def prearm_bit(**kw) -> bool:
+        cap = _Capture()
+        mav = mavlink2.MAVLink(cap, srcSystem=1, srcComponent=1)
+        snap = dataclasses.replace(_snap(), armed=False, landed_state=1, sensors_ok=True, **kw)
+        streams.sys_status(mav, snap)
+        return bool(cap.msgs[0].onboard_control_sensors_health & streams.PREARM_CHECK)
+
+    assert prearm_bit(prearm_ok=True)
+    assert not prearm_bit(prearm_ok=False)  # healthy estimate, height still settling
+    assert not prearm_bit(estimate_ok=False, prearm_ok=True)
