@@ -592,7 +592,7 @@ class Autopilot:
             traj_progress=self.flight.trajectory_progress(),
             sensors_ok=self._last_sensor_wall is not None,
             capabilities=CAPABILITIES,
-            prearm_ok=self.estimate_ok(),  # what arming checks, height settled included
+            prearm_ok=self._height.settled,  # with estimate_ok: what arming checks (estimate_ok())
             extra=streams.stream_inputs(
                 self._last_imu,
                 self._truth_state,  # called only when HIL_STATE_QUATERNION is due

@@ -94,9 +94,9 @@ class Snapshot:
     sensors_ok: bool = True
     capabilities: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
-    # the pre-arm checks pass (the estimate healthy AND its height settled): SYS_STATUS's
-    # PREARM_CHECK bit, which MAVSDK's is_armable reads; None: as estimate_ok
-    prearm_ok: bool | None = None
+    # the pre-arm checks beyond the estimate's health pass (its height settled): with
+    # estimate_ok, SYS_STATUS's PREARM_CHECK bit, which MAVSDK's is_armable reads
+    prearm_ok: bool = True
 
 
 def _global(s: Snapshot) -> tuple[float, float, float] | None:
@@ -115,8 +115,7 @@ def sys_status(mav, s: Snapshot) -> None:
         health |= GPS
     if s.estimate_ok:
         health |= AHRS
-        prearm = s.estimate_ok if s.prearm_ok is None else s.prearm_ok
-        if prearm and not s.armed and s.landed_state == 1:
+        if s.prearm_ok and not s.armed and s.landed_state == 1:
             health |= PREARM_CHECK
     if s.armed:
         health |= PREARM_CHECK
